@@ -1,0 +1,86 @@
+"""The one small interface every backend implements.
+
+A backend carries torque commands to a robot or a simulator and reads its state back. Two facts
+distinguish backends, and both are attributes the loop and the user can read:
+
+* :attr:`Backend.torque_convention`: whether the backend expects the *total* joint torque
+  (gravity included: a simulator applies exactly what it is given) or the torque *without
+  gravity* (a Franka robot adds its own gravity compensation, ``tau_c = tau_d + tau_g``).
+  Backends take a :class:`~qpwipe.state.TorqueCommand`, which carries both, and pick the field
+  their convention names, so the choice is made once, here, and cannot be forgotten by a user.
+* :attr:`Backend.paces_itself`: a robot paces time (``read`` blocks until its next state, every
+  1 ms); a lockstep simulator advances one period of simulated time per ``write``.
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+from types import TracebackType
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qpwipe.state import RobotState, TorqueCommand
+
+
+class TorqueConvention(enum.Enum):
+    """Which torque a backend sends to the joints."""
+
+    TOTAL = "total"
+    """Gravity included: the backend applies ``TorqueCommand.tau_total`` (simulators)."""
+
+    WITHOUT_GRAVITY = "without_gravity"
+    """Gravity excluded: the backend sends ``TorqueCommand.tau_without_gravity`` (Franka FCI)."""
+
+
+def select_torque(command: TorqueCommand, convention: TorqueConvention) -> NDArray[np.float64]:
+    """Return the field of ``command`` [N m] that a backend of ``convention`` must send."""
+    if convention is TorqueConvention.TOTAL:
+        return command.tau_total
+    return command.tau_without_gravity
+
+
+class Backend(abc.ABC):
+    """A robot or simulator that takes joint torques at a fixed period.
+
+    Attributes:
+        torque_convention: See :class:`TorqueConvention`.
+        paces_itself: True for a robot whose ``read`` blocks until the next state; False for a
+            lockstep simulator.
+        period_s: Control period [s] (1 ms for a Franka arm).
+    """
+
+    torque_convention: TorqueConvention
+    paces_itself: bool
+    period_s: float = 1e-3
+
+    @abc.abstractmethod
+    def read(self) -> RobotState:
+        """Return the latest state (an object owned by the backend and overwritten next read)."""
+
+    @abc.abstractmethod
+    def write(self, command: TorqueCommand) -> None:
+        """Send one torque command; a lockstep simulator advances ``period_s`` of time here."""
+
+    @abc.abstractmethod
+    def reset(self, q: NDArray[np.float64] | None = None) -> RobotState:
+        """Put the arm at rest at ``q`` [rad] (or the backend's default) and return the state."""
+
+    def finish(self) -> None:  # noqa: B027 - optional hook, a no-op for simulators
+        """End the running motion the way the backend expects (a robot: ``motion_finished``)."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Release the backend's resources; safe to call twice."""
+
+    def __enter__(self) -> Backend:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -1,0 +1,114 @@
+"""A rigid-body plant integrated with Pinocchio's forward dynamics (for tests and quick studies).
+
+No contact model of its own: an optional environment callback returns the wrench the
+environment applies to the tool, which is how tests build a spring wall.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from qpwipe._validation import finite_vector, positive_float
+from qpwipe.backends.base import Backend, TorqueConvention
+from qpwipe.model import RobotModel
+from qpwipe.state import RobotState, TorqueCommand
+
+EnvironmentWrench = Callable[[pin.SE3, NDArray[np.float64]], NDArray[np.float64]]
+"""``(tool pose in base frame, tool spatial velocity [v; w] base frame) -> wrench`` [N, N m]
+that the environment applies to the tool, base frame, moments about the tool point."""
+
+
+class PinocchioBackend(Backend):
+    """Lockstep plant: each ``write`` integrates ``period_s`` with ``substeps`` semi-implicit
+    Euler steps of ``pin.aba`` on the model's dynamics (plus viscous joint damping).
+
+    Args:
+        model: The robot; a private copy of its Pinocchio model is simulated (so it may be
+            perturbed without touching the controller's).
+        environment: Optional contact model, see :data:`EnvironmentWrench`.
+        joint_damping: Viscous joint damping [N m s/rad], scalar or per joint.
+        substeps: Integration steps per control period.
+        mass_scale: Factor on every link's inertia, for model-error studies.
+    """
+
+    torque_convention = TorqueConvention.TOTAL
+    paces_itself = False
+
+    def __init__(
+        self,
+        model: RobotModel,
+        environment: EnvironmentWrench | None = None,
+        joint_damping: float | NDArray[np.float64] = 0.0,
+        substeps: int = 4,
+        period_s: float = 1e-3,
+        mass_scale: float = 1.0,
+    ) -> None:
+        self._robot = model
+        self._model = model.model.copy()
+        scale = positive_float("mass_scale", mass_scale)
+        for i in range(1, self._model.njoints):
+            inertia = self._model.inertias[i]
+            self._model.inertias[i] = pin.Inertia(
+                inertia.mass * scale, inertia.lever, inertia.inertia * scale
+            )
+        self._data = self._model.createData()
+        self._tool = model.tool_frame_id
+        self._environment = environment
+        self._damping = np.broadcast_to(np.asarray(joint_damping, dtype=float), (7,)).copy()
+        if int(substeps) < 1:
+            raise ValueError(f"substeps must be >= 1, got {substeps}")
+        self._substeps = int(substeps)
+        self.period_s = positive_float("period_s", period_s)
+        self._tau_applied = np.zeros(7)
+        self._state = RobotState(tau_J=self._tau_applied)
+        self._wrench_env = np.zeros(6)
+        self.reset()
+
+    def _environment_wrench(self) -> NDArray[np.float64]:
+        if self._environment is None:
+            self._wrench_env[:] = 0.0
+            return self._wrench_env
+        pin.forwardKinematics(self._model, self._data, self._state.q, self._state.dq)
+        pin.updateFramePlacements(self._model, self._data)
+        pose = self._data.oMf[self._tool]
+        twist = pin.getFrameVelocity(
+            self._model, self._data, self._tool, pin.LOCAL_WORLD_ALIGNED
+        ).vector
+        self._wrench_env[:] = self._environment(pose, twist)
+        return self._wrench_env
+
+    def read(self) -> RobotState:
+        """Current state; ``f_ext`` is minus the environment's wrench (Franka's sign)."""
+        np.negative(self._environment_wrench(), out=self._state.f_ext)
+        return self._state
+
+    def write(self, command: TorqueCommand) -> None:
+        """Apply ``command.tau_total`` [N m] for one period."""
+        tau = command.tau_total
+        h = self.period_s / self._substeps
+        s = self._state
+        for _ in range(self._substeps):
+            wrench = self._environment_wrench()
+            pin.computeJointJacobians(self._model, self._data, s.q)
+            J = pin.getFrameJacobian(self._model, self._data, self._tool, pin.LOCAL_WORLD_ALIGNED)
+            tau_env = J.T @ wrench
+            ddq = pin.aba(self._model, self._data, s.q, s.dq, tau + tau_env - self._damping * s.dq)
+            s.dq += h * ddq
+            s.q += h * s.dq
+        s.t += self.period_s
+        np.copyto(self._tau_applied, tau)
+
+    def reset(self, q: NDArray[np.float64] | None = None) -> RobotState:
+        """Rest at ``q`` [rad] (home by default), time 0."""
+        q0 = self._robot.q_home if q is None else finite_vector("q", q, 7)
+        np.copyto(self._state.q, q0)
+        self._state.dq[:] = 0.0
+        self._state.t = 0.0
+        return self.read()
+
+    def close(self) -> None:
+        """Nothing to release."""
