@@ -1,0 +1,447 @@
+"""The QP controller: one weighted QP per 1 ms cycle, ``Controller.step(state) -> tau``.
+
+See docs/formulation.md for the formulation. In short, the QP variable is
+``x = [ddq (7) [rad/s^2]; f_n [N]]`` and the torque follows from the rigid-body dynamics with
+the measured contact wrench,
+
+    tau = M ddq + h + J^T w_comp - J_lin^T n f_n
+
+where ``w_comp`` is the measured wrench at the tool minus its normal component (friction and
+moments the pad meets, compensated instead of fought with stiffness) and ``f_n`` is the normal
+force the robot commands along ``-n``. The tasks (tracking, force, posture, regularisation)
+make the cost; joint position, velocity, torque and torque-rate limits are hard constraints.
+
+Torque convention: :meth:`Controller.step` returns the *total* joint torque [N m], gravity
+included, and fills :attr:`Controller.command` with both conventions; give that command to a
+backend's ``write`` and the backend picks what it needs (a simulator the total torque, a Franka
+robot the torque without gravity).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qpwipe._validation import finite_vector, nonnegative_float, positive_float
+from qpwipe.constraints import JointAccelerationBounds, TorqueBounds
+from qpwipe.dynamics import DynamicsTerms
+from qpwipe.errors import InvalidStateError, QpwipeValueError, TaskNotFound
+from qpwipe.model import RobotModel
+from qpwipe.solver import ProxQPSolver, QPProblem, SolverSettings, SolveStatus
+from qpwipe.state import RobotState, TorqueCommand
+from qpwipe.tasks import (
+    FORCE_INDEX,
+    N_DDQ,
+    N_VARIABLES,
+    CartesianTrackingTask,
+    NormalForceTask,
+    PostureTask,
+    RegularizationTask,
+    Task,
+)
+
+
+@dataclass(slots=True)
+class ControllerConfig:
+    """Gains, weights and limits of the QP controller (every field has a unit).
+
+    Attributes:
+        dt: Control period [s].
+        tracking_weight, force_weight, posture_weight, regularization_weight: task weights.
+        kp_pos [1/s^2], kd_pos [1/s], kp_rot [1/s^2], kd_rot [1/s], ki_pos [1/s^3]:
+            tracking gains (desired-acceleration PD(I) on the tool).
+        kp_force [-], ki_force [1/s], force_integral_limit_n [N], max_force_n [N]:
+            force PI; ``max_force_n`` bounds the commanded normal force.
+        kd_normal [1/s], normal_weight: damping of the normal motion while in contact.
+        posture_kp [1/s^2], posture_kd [1/s]: posture task gains.
+        friction_compensation [-]: fraction of the measured tangential wrench fed forward
+            while in contact (1 = full compensation, 0 = none).
+        wrench_filter_hz [Hz]: first-order low-pass on the measured wrench (0 = off).
+        safe_damping [N m s/rad]: joint damping of the safe hold torque.
+        position_margin_rad [rad], velocity_margin [-], braking_fraction [-],
+            torque_margin [-], rate_margin [-]: margins of the hard limits.
+        state_limit_tolerance_rad [rad]: how far beyond a position limit a state may be
+            before ``step`` rejects it.
+        solver: proxsuite settings.
+    """
+
+    dt: float = 1e-3
+    tracking_weight: float = 1.0
+    force_weight: float = 1.0
+    posture_weight: float = 1e-3
+    regularization_weight: float = 1e-6
+    kp_pos: float = 900.0
+    kd_pos: float = 60.0
+    kp_rot: float = 400.0
+    kd_rot: float = 40.0
+    ki_pos: float = 0.0
+    kp_force: float = 0.5
+    ki_force: float = 20.0
+    force_integral_limit_n: float = 20.0
+    max_force_n: float = 60.0
+    kd_normal: float = 20.0
+    normal_weight: float = 1.0
+    posture_kp: float = 25.0
+    posture_kd: float = 10.0
+    friction_compensation: float = 1.0
+    wrench_filter_hz: float = 0.0
+    safe_damping: float = 5.0
+    position_margin_rad: float = 0.02
+    velocity_margin: float = 0.05
+    braking_fraction: float = 0.5
+    torque_margin: float = 0.02
+    rate_margin: float = 0.05
+    state_limit_tolerance_rad: float = 0.05
+    solver: SolverSettings = field(default_factory=SolverSettings)
+
+    def __post_init__(self) -> None:
+        positive_float("dt", self.dt)
+        for name in (
+            "tracking_weight", "force_weight", "posture_weight", "regularization_weight",
+            "kp_pos", "kd_pos", "kp_rot", "kd_rot", "ki_pos", "kp_force", "ki_force",
+            "force_integral_limit_n", "kd_normal", "normal_weight", "posture_kp", "posture_kd",
+            "wrench_filter_hz", "safe_damping", "state_limit_tolerance_rad",
+        ):
+            nonnegative_float(name, getattr(self, name))
+        positive_float("max_force_n", self.max_force_n)
+        if self.regularization_weight <= 0.0:
+            raise QpwipeValueError(
+                "regularization_weight must be > 0: it keeps the QP strictly convex"
+            )
+        if not 0.0 <= self.friction_compensation <= 1.0:
+            raise QpwipeValueError(
+                f"friction_compensation must be in [0, 1], got {self.friction_compensation}"
+            )
+
+
+@dataclass(slots=True)
+class StepDiagnostics:
+    """What happened in the last :meth:`Controller.step` (overwritten every cycle).
+
+    Attributes:
+        cycle: Number of steps since construction or :meth:`Controller.reset`.
+        status: The QP's :class:`~qpwipe.solver.SolveStatus`.
+        iterations: Solver iterations.
+        solve_time_us, build_time_us, dynamics_time_us, step_time_us: timings [µs].
+        safe_fallback: True when the safe hold torque was returned instead of the QP's.
+        failures: Total number of failed solves.
+        task_residuals: Each task's residual ``||A x - b||`` at the solution, by name.
+        tracking_error: Tool position error p_ref - p [m] and orientation error [rad], base.
+        force_error_n: Desired minus measured pressing force [N] (0 when not in contact).
+        commanded_force_n: The QP's normal force f_n [N].
+        torque_upper_active, torque_lower_active: joints whose torque bound is active.
+        acceleration_upper_active, acceleration_lower_active: joints at an acceleration bound.
+    """
+
+    cycle: int = 0
+    status: SolveStatus = SolveStatus.NOT_RUN
+    iterations: int = 0
+    solve_time_us: float = 0.0
+    build_time_us: float = 0.0
+    dynamics_time_us: float = 0.0
+    step_time_us: float = 0.0
+    safe_fallback: bool = False
+    failures: int = 0
+    task_residuals: dict[str, float] = field(default_factory=dict)
+    tracking_error: NDArray[np.float64] = field(default_factory=lambda: np.zeros(6))
+    force_error_n: float = 0.0
+    commanded_force_n: float = 0.0
+    torque_upper_active: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(7, bool))
+    torque_lower_active: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(7, bool))
+    acceleration_upper_active: NDArray[np.bool_] = field(
+        default_factory=lambda: np.zeros(7, bool)
+    )
+    acceleration_lower_active: NDArray[np.bool_] = field(
+        default_factory=lambda: np.zeros(7, bool)
+    )
+
+
+class Controller:
+    """QP-based task-space torque controller for a 7-DoF Franka arm.
+
+    Args:
+        robot: The robot model (a default Panda with the wiping pad when None).
+        config: Gains, weights and margins.
+
+    Usage::
+
+        ctrl = Controller()
+        ctrl.tracking.set_reference(p, v, a, R)      # base frame, m, m/s, m/s^2
+        tau = ctrl.step(state)                       # total torque [N m], gravity included
+        backend.write(ctrl.command)                  # the backend picks its convention
+    """
+
+    def __init__(self, robot: RobotModel | None = None, config: ControllerConfig | None = None):
+        self.robot = robot if robot is not None else RobotModel()
+        self.config = config if config is not None else ControllerConfig()
+        cfg = self.config
+        self.dt = cfg.dt
+        limits = self.robot.limits
+        self.terms = DynamicsTerms(self.robot)
+        self.tracking = CartesianTrackingTask(
+            weight=cfg.tracking_weight, kp_pos=cfg.kp_pos, kd_pos=cfg.kd_pos,
+            kp_rot=cfg.kp_rot, kd_rot=cfg.kd_rot, ki_pos=cfg.ki_pos,
+        )
+        self.force = NormalForceTask(
+            weight=cfg.force_weight, kp_force=cfg.kp_force, ki_force=cfg.ki_force,
+            integral_limit_n=cfg.force_integral_limit_n, kd_normal=cfg.kd_normal,
+            normal_weight=cfg.normal_weight, max_force_n=cfg.max_force_n,
+        )
+        self.posture = PostureTask(
+            self.robot.q_home, weight=cfg.posture_weight, kp=cfg.posture_kp, kd=cfg.posture_kd
+        )
+        self.regularization = RegularizationTask(weight=cfg.regularization_weight)
+        self.tasks: dict[str, Task] = {
+            t.name: t for t in (self.tracking, self.force, self.posture, self.regularization)
+        }
+        self.acceleration_bounds = JointAccelerationBounds(
+            limits, cfg.dt, cfg.position_margin_rad, cfg.velocity_margin, cfg.braking_fraction
+        )
+        self.torque_bounds = TorqueBounds(limits, cfg.dt, cfg.torque_margin, cfg.rate_margin)
+        self.problem = QPProblem(N_VARIABLES, N_DDQ)
+        self.solver = ProxQPSolver(N_VARIABLES, N_DDQ, cfg.solver)
+        self.command = TorqueCommand()
+        self.diagnostics = StepDiagnostics(task_residuals={name: 0.0 for name in self.tasks})
+        self.tau_d_prev = np.zeros(N_DDQ)
+        self._limits = limits
+        self._d = np.zeros(N_DDQ)
+        self._tau = np.zeros(N_DDQ)
+        self._wrench = np.zeros(6)
+        self._wrench_comp = np.zeros(6)
+        self._wrench_filtered = False
+        self._friction_gain = cfg.friction_compensation
+        self._filter_alpha = (
+            1.0
+            if cfg.wrench_filter_hz <= 0.0
+            else 1.0 - math.exp(-2.0 * math.pi * cfg.wrench_filter_hz * cfg.dt)
+        )
+        self._q_lo = limits.q_min - cfg.state_limit_tolerance_rad
+        self._q_hi = limits.q_max + cfg.state_limit_tolerance_rad
+        self._JT = np.zeros((N_DDQ, 6))
+
+    # ----------------------------------------------------------------- configuration
+    def task(self, name: str) -> Task:
+        """Return the task called ``name``; raises :class:`TaskNotFound` listing valid names."""
+        try:
+            return self.tasks[name]
+        except KeyError:
+            raise TaskNotFound(f"no task {name!r}; tasks are {sorted(self.tasks)}") from None
+
+    def set_task_weight(self, name: str, weight: float) -> None:
+        """Change a task's weight at run time (>= 0; the regularisation must stay > 0)."""
+        w = nonnegative_float(f"{name}.weight", weight)
+        task = self.task(name)
+        if task is self.regularization and w <= 0.0:
+            raise QpwipeValueError("regularization weight must be > 0: it keeps the QP convex")
+        task.weight = w
+
+    def set_task_gains(self, name: str, **gains: float) -> None:
+        """Change gains of a task by name, e.g. ``set_task_gains("tracking", kp_pos=400)``."""
+        self.task(name).set_gains(**gains)
+
+    def enter_contact(
+        self,
+        board_rotation: NDArray[np.float64],
+        desired_force_n: float,
+        axis_weights: NDArray[np.float64] | None = None,
+    ) -> None:
+        """Hand the board normal to the force task.
+
+        Args:
+            board_rotation: Board frame in the base frame (columns: in-plane x, in-plane y,
+                normal pointing out of the board).
+            desired_force_n: Pressing force [N].
+            axis_weights: Tracking axis weights [x, y, z, rx, ry, rz] (board-frame linear
+                axes); by default the normal axis z is released, the rest tracked.
+        """
+        R = np.asarray(board_rotation, dtype=float)
+        weights = np.array([1.0, 1.0, 0.0, 1.0, 1.0, 1.0]) if axis_weights is None else axis_weights
+        self.tracking.set_selection(R, weights)
+        self.force.set_desired_force(desired_force_n)
+        self.force.activate(R[:, 2])
+
+    def leave_contact(self, board_rotation: NDArray[np.float64] | None = None) -> None:
+        """Track all six axes again and stop regulating the force."""
+        R = self.tracking.selection_rotation if board_rotation is None else board_rotation
+        self.tracking.set_selection(np.asarray(R, dtype=float), np.ones(6))
+        self.force.deactivate()
+
+    @property
+    def in_contact(self) -> bool:
+        """True while the force task regulates the normal force."""
+        return self.force.active
+
+    def reset(self, tau_d_prev: NDArray[np.float64] | None = None) -> None:
+        """Forget integrators and the rate limiter's memory.
+
+        Args:
+            tau_d_prev: Last torque commanded *without gravity* [N m]; zero (the robot at rest
+                under its own gravity compensation) by default.
+        """
+        self.tau_d_prev[:] = 0.0 if tau_d_prev is None else finite_vector(
+            "tau_d_prev", tau_d_prev, N_DDQ
+        )
+        for task in self.tasks.values():
+            task.reset()
+        self._wrench_filtered = False
+        self.diagnostics.cycle = 0
+
+    # ----------------------------------------------------------------- the 1 kHz path
+    def check_state(self, state: RobotState) -> None:
+        """Raise :class:`InvalidStateError` naming the field if ``state`` is unusable."""
+        q, dq, f = state.q, state.dq, state.f_ext
+        if not isinstance(q, np.ndarray) or q.shape != (N_DDQ,):
+            raise InvalidStateError("q", f"must be an array of shape (7,), got {_shape(q)}")
+        if not isinstance(dq, np.ndarray) or dq.shape != (N_DDQ,):
+            raise InvalidStateError("dq", f"must be an array of shape (7,), got {_shape(dq)}")
+        if not isinstance(f, np.ndarray) or f.shape != (6,):
+            raise InvalidStateError("f_ext", f"must be an array of shape (6,), got {_shape(f)}")
+        if not math.isfinite(float(q.sum()) + float(dq.sum()) + float(f.sum())):
+            for name, value in (("q", q), ("dq", dq), ("f_ext", f)):
+                if not np.all(np.isfinite(value)):
+                    raise InvalidStateError(name, f"must be finite, got {value.tolist()}")
+        if not math.isfinite(state.t):
+            raise InvalidStateError("t", f"must be finite, got {state.t}")
+        if np.any(q < self._q_lo) or np.any(q > self._q_hi):
+            bad = int(np.argmax(np.maximum(self._q_lo - q, q - self._q_hi)))
+            raise InvalidStateError(
+                "q",
+                f"joint {bad + 1} at {q[bad]:.4f} rad is beyond its limits "
+                f"[{self._limits.q_min[bad]:.4f}, {self._limits.q_max[bad]:.4f}] rad by more "
+                f"than {self.config.state_limit_tolerance_rad} rad",
+            )
+
+    def step(self, state: RobotState) -> NDArray[np.float64]:
+        """Compute this cycle's joint torques from ``state``.
+
+        Returns:
+            The total joint torque [N m] (7,), gravity included; the same array as
+            ``self.command.tau_total`` (overwritten next cycle). ``self.command`` also holds the
+            torque without gravity that a Franka robot expects.
+
+        Raises:
+            InvalidStateError: ``state`` has NaN/inf, a wrong shape, or a joint beyond its
+                limit by more than ``state_limit_tolerance_rad``; the controller is unchanged.
+        """
+        t0 = time.perf_counter_ns()
+        self.check_state(state)
+        terms = self.terms
+        terms.update(state.q, state.dq)
+        t1 = time.perf_counter_ns()
+        self._build(state)
+        t2 = time.perf_counter_ns()
+        result = self.solver.solve(self.problem)
+        diag = self.diagnostics
+        diag.cycle += 1
+        diag.status = result.status
+        diag.iterations = result.iterations
+        diag.solve_time_us = result.solve_time_us
+        if result.status is SolveStatus.SOLVED:
+            x = result.x
+            tau = self._tau
+            np.dot(self.problem.C, x, out=tau)
+            tau += self._d
+            # The solver meets the bounds to its tolerance; clipping makes them exact.
+            np.clip(tau, self.torque_bounds.lower, self.torque_bounds.upper, out=tau)
+            self.command.set_total(tau, terms.g)
+            self.command.safe = False
+            np.copyto(self.tau_d_prev, self.command.tau_without_gravity)
+            diag.safe_fallback = False
+            diag.commanded_force_n = float(x[FORCE_INDEX])
+            self._fill_diagnostics(x)
+        else:
+            diag.failures += 1
+            diag.safe_fallback = True
+            self._safe_torque(state)
+        t3 = time.perf_counter_ns()
+        diag.dynamics_time_us = (t1 - t0) * 1e-3
+        diag.build_time_us = (t2 - t1) * 1e-3
+        diag.step_time_us = (t3 - t0) * 1e-3
+        return self.command.tau_total
+
+    def hold(self, state: RobotState) -> NDArray[np.float64]:
+        """Safe hold torque: gravity plus joint damping, within the torque and rate limits.
+
+        Returns the total torque [N m]; ``self.command.safe`` is True.
+        """
+        self.check_state(state)
+        self.terms.update(state.q, state.dq)
+        self._safe_torque(state)
+        return self.command.tau_total
+
+    # ----------------------------------------------------------------- internals
+    def _build(self, state: RobotState) -> None:
+        terms, problem, dt = self.terms, self.problem, self.dt
+        problem.clear_cost()
+        for task in self.tasks.values():
+            if task.weight > 0.0:
+                A, b = task.compute_qp_objective(terms, state, dt)
+                problem.add_least_squares(A, b, task.weight)
+        lo, up = self.acceleration_bounds.update(state.q, state.dq)
+        problem.lb[:N_DDQ] = lo
+        problem.ub[:N_DDQ] = up
+        problem.lb[FORCE_INDEX] = 0.0
+        problem.ub[FORCE_INDEX] = self.force.max_force_n if self.force.active else 0.0
+        # Torque rows: tau = M ddq - J_lin^T n f_n + d, d = h + J^T w_comp.
+        np.copyto(problem.C[:, :N_DDQ], terms.M)
+        JT = self._JT
+        np.copyto(JT, terms.J.T)
+        problem.C[:, FORCE_INDEX] = -(JT[:, :3] @ self.force.normal)
+        d = self._d
+        np.copyto(d, terms.h)
+        if self.force.active and self._friction_gain > 0.0:
+            w = self._filtered_wrench(state.f_ext)
+            comp = self._wrench_comp
+            np.copyto(comp, w)
+            n = self.force.normal
+            comp[:3] -= (n[0] * w[0] + n[1] * w[1] + n[2] * w[2]) * n
+            comp *= self._friction_gain
+            d += JT @ comp
+        else:
+            self._filtered_wrench(state.f_ext)
+        tau_lo, tau_up = self.torque_bounds.update(terms.g, self.tau_d_prev)
+        np.subtract(tau_lo, d, out=problem.l)
+        np.subtract(tau_up, d, out=problem.u)
+
+    def _filtered_wrench(self, f_ext: NDArray[np.float64]) -> NDArray[np.float64]:
+        w = self._wrench
+        if not self._wrench_filtered or self._filter_alpha >= 1.0:
+            np.copyto(w, f_ext)
+            self._wrench_filtered = True
+        else:
+            w += self._filter_alpha * (f_ext - w)
+        return w
+
+    def _safe_torque(self, state: RobotState) -> None:
+        terms = self.terms
+        tau_d = -self.config.safe_damping * state.dq
+        step = self.torque_bounds.max_step
+        np.clip(tau_d, self.tau_d_prev - step, self.tau_d_prev + step, out=tau_d)
+        tau = terms.g + tau_d
+        tmax = self.torque_bounds.tau_max
+        np.clip(tau, -tmax, tmax, out=tau)
+        self.command.set_total(tau, terms.g)
+        self.command.safe = True
+        np.copyto(self.tau_d_prev, self.command.tau_without_gravity)
+
+    def _fill_diagnostics(self, x: NDArray[np.float64]) -> None:
+        diag = self.diagnostics
+        for name, task in self.tasks.items():
+            diag.task_residuals[name] = task.residual(x) if task.weight > 0.0 else 0.0
+        np.copyto(diag.tracking_error, self.tracking._error)
+        diag.force_error_n = self.force._error[0] if self.force.active else 0.0
+        tol = 1e-6
+        tau = self.command.tau_total
+        np.greater_equal(tau, self.torque_bounds.upper - tol, out=diag.torque_upper_active)
+        np.less_equal(tau, self.torque_bounds.lower + tol, out=diag.torque_lower_active)
+        ddq = x[:N_DDQ]
+        np.greater_equal(ddq, self.problem.ub[:N_DDQ] - tol, out=diag.acceleration_upper_active)
+        np.less_equal(ddq, self.problem.lb[:N_DDQ] + tol, out=diag.acceleration_lower_active)
+
+
+def _shape(value: object) -> object:
+    return getattr(value, "shape", type(value).__name__)

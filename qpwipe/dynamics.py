@@ -1,0 +1,62 @@
+"""The model terms one control cycle needs, computed once per cycle into preallocated arrays."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from qpwipe.model import RobotModel
+
+
+class DynamicsTerms:
+    """Rigid-body terms of the arm at ``(q, dq)``, all in the base frame.
+
+    Attributes (overwritten by :meth:`update`):
+        M: Joint-space mass matrix [kg m^2] (7, 7), symmetric.
+        h: Nonlinear effects C(q, dq) dq + g(q) [N m] (7,).
+        g: Gravity torque g(q) [N m] (7,).
+        J: Tool-frame Jacobian (6, 7), rows [linear; angular], base-frame axes, linear part for
+            the tool origin (Pinocchio's LOCAL_WORLD_ALIGNED).
+        drift: dJ/dt dq (6,): the tool's classical acceleration at zero joint acceleration
+            [m/s^2; rad/s^2], base frame.
+        position: Tool origin in the base frame [m] (3,).
+        rotation: Tool orientation, base frame (3, 3).
+        twist: Tool velocity [m/s; rad/s] (6,), base frame.
+    """
+
+    def __init__(self, robot: RobotModel) -> None:
+        self.robot = robot
+        self._model = robot.model
+        self._data = robot.model.createData()
+        self._tool = robot.tool_frame_id
+        n = robot.nv
+        self._zero = np.zeros(n)
+        self._lower = np.tril_indices(n, -1)
+        self.M = np.zeros((n, n))
+        self.h = np.zeros(n)
+        self.g = np.zeros(n)
+        self.J = np.zeros((6, n))
+        self.drift = np.zeros(6)
+        self.position = np.zeros(3)
+        self.rotation = np.eye(3)
+        self.twist = np.zeros(6)
+
+    def update(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> None:
+        """Recompute every term at joint positions ``q`` [rad] and velocities ``dq`` [rad/s]."""
+        model, data, tool = self._model, self._data, self._tool
+        # The dynamics calls first: they overwrite the kinematic quantities in ``data``.
+        np.copyto(self.M, pin.crba(model, data, q))
+        self.M[self._lower] = self.M.T[self._lower]
+        np.copyto(self.h, pin.nonLinearEffects(model, data, q, dq))
+        np.copyto(self.g, pin.computeGeneralizedGravity(model, data, q))
+        pin.forwardKinematics(model, data, q, dq, self._zero)
+        pin.computeJointJacobians(model, data)
+        pin.updateFramePlacements(model, data)
+        frame = pin.LOCAL_WORLD_ALIGNED
+        np.copyto(self.J, pin.getFrameJacobian(model, data, tool, frame))
+        np.copyto(self.drift, pin.getFrameClassicalAcceleration(model, data, tool, frame).vector)
+        np.copyto(self.twist, pin.getFrameVelocity(model, data, tool, frame).vector)
+        pose = data.oMf[tool]
+        np.copyto(self.position, pose.translation)
+        np.copyto(self.rotation, pose.rotation)

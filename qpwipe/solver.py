@@ -1,0 +1,232 @@
+"""QP assembly and solution: one weighted QP per cycle, solved by proxsuite.
+
+The cycle's problem is
+
+    minimise    1/2 x^T H x + g^T x
+    subject to  l <= C x <= u          (7 torque rows)
+                lb <= x <= ub          (box on ddq and f_n)
+
+with ``H = sum_k w_k A_k^T A_k`` and ``g = -sum_k w_k A_k^T b_k`` over the tasks. The
+:class:`QPProblem` arrays are allocated once and overwritten; :class:`ProxQPSolver` builds one
+proxsuite dense QP once and calls ``update`` + ``solve`` every cycle, warm-started from the
+previous solution. :func:`solve_with_qpsolvers` solves the same problem through ``qpsolvers``
+(any solver it has) for cross-checks.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import proxsuite
+from numpy.typing import NDArray
+
+from qpwipe._validation import positive_float
+from qpwipe.errors import QpwipeValueError
+
+
+class SolveStatus(enum.Enum):
+    """Outcome of one QP solve."""
+
+    SOLVED = "solved"
+    MAX_ITERATIONS = "max_iterations"
+    PRIMAL_INFEASIBLE = "primal_infeasible"
+    DUAL_INFEASIBLE = "dual_infeasible"
+    NOT_FINITE = "not_finite"
+    NOT_RUN = "not_run"
+
+
+_PROXQP_STATUS = {
+    proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED: SolveStatus.SOLVED,
+    proxsuite.proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED: SolveStatus.MAX_ITERATIONS,
+    proxsuite.proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE: SolveStatus.PRIMAL_INFEASIBLE,
+    proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: (
+        SolveStatus.PRIMAL_INFEASIBLE
+    ),
+    proxsuite.proxqp.QPSolverOutput.PROXQP_DUAL_INFEASIBLE: SolveStatus.DUAL_INFEASIBLE,
+    proxsuite.proxqp.QPSolverOutput.PROXQP_NOT_RUN: SolveStatus.NOT_RUN,
+}
+
+
+class QPProblem:
+    """The cycle's QP in preallocated arrays (see the module docstring for the form).
+
+    Args:
+        n: Number of variables. n_in: number of two-sided inequality rows.
+    """
+
+    def __init__(self, n: int, n_in: int) -> None:
+        self.n = n
+        self.n_in = n_in
+        self.H = np.zeros((n, n))
+        self.g = np.zeros(n)
+        self.C = np.zeros((n_in, n))
+        self.l = np.zeros(n_in)
+        self.u = np.zeros(n_in)
+        self.lb = np.zeros(n)
+        self.ub = np.zeros(n)
+        self._AtA = np.zeros((n, n))
+        self._Atb = np.zeros(n)
+
+    def clear_cost(self) -> None:
+        """Zero H and g before the tasks add their terms."""
+        self.H[:] = 0.0
+        self.g[:] = 0.0
+
+    def add_least_squares(
+        self, A: NDArray[np.float64], b: NDArray[np.float64], weight: float
+    ) -> None:
+        """Add ``weight * ||A x - b||^2`` (as ``1/2 x^T H x + g^T x`` up to a constant/2)."""
+        if weight == 0.0:
+            return
+        np.dot(A.T, A, out=self._AtA)
+        self._AtA *= weight
+        self.H += self._AtA
+        np.dot(A.T, b, out=self._Atb)
+        self._Atb *= weight
+        self.g -= self._Atb
+
+    def copy(self) -> QPProblem:
+        """An independent copy (to keep a cycle's problem for inspection)."""
+        other = QPProblem(self.n, self.n_in)
+        for name in ("H", "g", "C", "l", "u", "lb", "ub"):
+            np.copyto(getattr(other, name), getattr(self, name))
+        return other
+
+    def max_violation(self, x: NDArray[np.float64]) -> float:
+        """Largest violation of the constraints at ``x`` (0 when feasible)."""
+        Cx = self.C @ x
+        return float(
+            max(
+                0.0,
+                np.max(self.l - Cx),
+                np.max(Cx - self.u),
+                np.max(self.lb - x),
+                np.max(x - self.ub),
+            )
+        )
+
+
+@dataclass(slots=True)
+class SolverSettings:
+    """proxsuite settings for the per-cycle solve.
+
+    Attributes:
+        eps_abs: Absolute tolerance on the primal and dual residuals.
+        eps_rel: Relative tolerance.
+        max_iter: Iteration limit.
+        rho: Proximal parameter (proxsuite's default is 1e-6).
+        warm_start: Start from the previous solution (True) or from scratch.
+    """
+
+    eps_abs: float = 1e-6
+    eps_rel: float = 0.0
+    max_iter: int = 200
+    rho: float = 1e-7
+    warm_start: bool = True
+
+    def __post_init__(self) -> None:
+        positive_float("eps_abs", self.eps_abs)
+        if self.max_iter < 1:
+            raise QpwipeValueError(f"max_iter must be >= 1, got {self.max_iter}")
+
+
+@dataclass(slots=True)
+class SolveResult:
+    """One solve's outcome, overwritten every cycle.
+
+    Attributes:
+        status: :class:`SolveStatus`. iterations: solver iterations.
+        solve_time_us: Wall time of update + solve [µs]. x: the solution (owned array).
+    """
+
+    status: SolveStatus = SolveStatus.NOT_RUN
+    iterations: int = 0
+    solve_time_us: float = 0.0
+    x: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+
+
+class ProxQPSolver:
+    """A proxsuite dense QP built once for problems of a fixed size, updated every cycle."""
+
+    def __init__(self, n: int, n_in: int, settings: SolverSettings | None = None) -> None:
+        self.settings = settings if settings is not None else SolverSettings()
+        self.n = n
+        self.n_in = n_in
+        self._qp = proxsuite.proxqp.dense.QP(n, 0, n_in, True)
+        s = self._qp.settings
+        s.eps_abs = self.settings.eps_abs
+        s.eps_rel = self.settings.eps_rel
+        s.max_iter = self.settings.max_iter
+        s.default_rho = self.settings.rho
+        s.verbose = False
+        s.compute_timings = False
+        s.initial_guess = (
+            proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            if self.settings.warm_start
+            else proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+        )
+        self._initialised = False
+        self.result = SolveResult(x=np.zeros(n))
+
+    def solve(self, problem: QPProblem, reinitialise: bool = False) -> SolveResult:
+        """Solve ``problem``; ``reinitialise`` calls ``init`` instead of ``update`` (as TSID's
+        proxsuite wrapper does every cycle), for comparison."""
+        if problem.n != self.n or problem.n_in != self.n_in:
+            raise QpwipeValueError(
+                f"problem size (n={problem.n}, n_in={problem.n_in}) does not match the solver "
+                f"(n={self.n}, n_in={self.n_in})"
+            )
+        start = time.perf_counter_ns()
+        qp = self._qp
+        if reinitialise or not self._initialised:
+            qp.init(
+                problem.H, problem.g, None, None, problem.C, problem.l, problem.u,
+                problem.lb, problem.ub,
+            )
+            self._initialised = True
+        else:
+            qp.update(
+                H=problem.H, g=problem.g, C=problem.C, l=problem.l, u=problem.u,
+                l_box=problem.lb, u_box=problem.ub,
+            )
+        qp.solve()
+        info = qp.results.info
+        result = self.result
+        result.status = _PROXQP_STATUS.get(info.status, SolveStatus.NOT_RUN)
+        result.iterations = int(info.iter)
+        np.copyto(result.x, qp.results.x)
+        if result.status is SolveStatus.SOLVED and not np.all(np.isfinite(result.x)):
+            result.status = SolveStatus.NOT_FINITE
+        result.solve_time_us = (time.perf_counter_ns() - start) * 1e-3
+        return result
+
+
+def solve_with_qpsolvers(problem: QPProblem, solver: str = "proxqp") -> NDArray[np.float64]:
+    """Solve ``problem`` with ``qpsolvers`` and the named solver; return x.
+
+    The two-sided rows become ``G x <= h`` with ``G = [C; -C]`` and ``h = [u; -l]``.
+
+    Raises:
+        QpwipeValueError: the solver is unknown to qpsolvers or found no solution.
+    """
+    import qpsolvers
+
+    if solver not in qpsolvers.available_solvers:
+        raise QpwipeValueError(
+            f"solver {solver!r} is not available; qpsolvers has {qpsolvers.available_solvers}"
+        )
+    qp = qpsolvers.Problem(
+        P=problem.H,
+        q=problem.g,
+        G=np.vstack([problem.C, -problem.C]),
+        h=np.concatenate([problem.u, -problem.l]),
+        lb=problem.lb,
+        ub=problem.ub,
+    )
+    solution = qpsolvers.solve_problem(qp, solver=solver)
+    if not solution.found or solution.x is None:
+        raise QpwipeValueError(f"qpsolvers/{solver} found no solution")
+    return np.asarray(solution.x, dtype=np.float64)

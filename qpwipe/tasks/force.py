@@ -1,0 +1,156 @@
+"""Normal-force regulation: press on the board with a desired force, whatever the model error."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qpwipe._validation import finite_vector, nonnegative_float, positive_float
+from qpwipe.dynamics import DynamicsTerms
+from qpwipe.errors import QpwipeValueError
+from qpwipe.state import RobotState
+from qpwipe.tasks.task import FORCE_INDEX, N_DDQ, Objective, Task
+
+
+class NormalForceTask(Task):
+    """Regulate the force the tool presses along the board normal.
+
+    The QP variable ``f_n`` [N] is the normal force the robot commands on the board (it enters
+    the torque as ``-J_lin^T n f_n``: pressing along ``-n``). This task asks
+
+    * row 0: ``f_n = f_ref`` with ``f_ref = f_des + kp_force (f_des - f_meas) + I``, where
+      ``I = ki_force int(f_des - f_meas) dt`` is clamped to ``+-integral_limit_n`` and frozen
+      while ``f_ref`` saturates (anti-windup); ``f_des`` is the feedforward term;
+    * row 1 (weight ``normal_weight``): ``n^T (J ddq + dJ dq) = -kd_normal n^T v``, a damped
+      normal motion, since while in contact the board, not the robot, decides where the tool
+      is along ``n``.
+
+    ``f_meas = -n^T f_ext[:3]`` is the measured pressing force (``f_ext`` has Franka's sign,
+    positive for the force the robot applies, so pressing along ``-n`` gives ``f_meas > 0``).
+    While the task is inactive (free space) the controller pins ``f_n`` to zero.
+
+    Args:
+        name: Task name.
+        weight: Weight of the force row [1/N^2].
+        kp_force: Proportional gain on the force error [-].
+        ki_force: Integral gain [1/s].
+        integral_limit_n: Anti-windup bound of the integral term [N].
+        kd_normal: Damping of the normal motion [1/s].
+        normal_weight: Weight of the normal-motion row [1/(m/s^2)^2].
+        max_force_n: Upper bound of ``f_ref`` [N].
+    """
+
+    def __init__(
+        self,
+        name: str = "force",
+        weight: float = 1.0,
+        kp_force: float = 0.5,
+        ki_force: float = 20.0,
+        integral_limit_n: float = 20.0,
+        kd_normal: float = 20.0,
+        normal_weight: float = 1.0,
+        max_force_n: float = 60.0,
+    ) -> None:
+        super().__init__(name, weight, rows=2)
+        self.kp_force = nonnegative_float("kp_force", kp_force)
+        self.ki_force = nonnegative_float("ki_force", ki_force)
+        self.integral_limit_n = nonnegative_float("integral_limit_n", integral_limit_n)
+        self.kd_normal = nonnegative_float("kd_normal", kd_normal)
+        self.normal_weight = nonnegative_float("normal_weight", normal_weight)
+        self.max_force_n = positive_float("max_force_n", max_force_n)
+        self.normal = np.array([0.0, 0.0, 1.0])
+        self.desired_force_n = 0.0
+        self.active = False
+        self.measured_force_n = 0.0
+        self.reference_force_n = 0.0
+        self._integral = 0.0
+
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        return (
+            "kp_force",
+            "ki_force",
+            "integral_limit_n",
+            "kd_normal",
+            "normal_weight",
+            "max_force_n",
+        )
+
+    def set_normal(self, normal: NDArray[np.float64]) -> None:
+        """Set the board normal (base frame, pointing out of the board; normalised here)."""
+        n = finite_vector("normal", normal, 3)
+        norm = float(np.linalg.norm(n))
+        if norm < 1e-9:
+            raise QpwipeValueError(f"normal must be a non-zero vector, got {n.tolist()}")
+        self.normal[:] = n / norm
+
+    def set_desired_force(self, force_n: float) -> None:
+        """Set the desired pressing force [N] (>= 0, <= max_force_n)."""
+        f = nonnegative_float("desired force", force_n)
+        if f > self.max_force_n:
+            raise QpwipeValueError(
+                f"desired force {f} N exceeds the task's max_force_n {self.max_force_n} N"
+            )
+        self.desired_force_n = f
+
+    def activate(self, normal: NDArray[np.float64] | None = None) -> None:
+        """Start regulating the force (contact established); keeps the integrator."""
+        if normal is not None:
+            self.set_normal(normal)
+        self.active = True
+
+    def deactivate(self) -> None:
+        """Stop regulating (free space): the controller pins ``f_n`` to 0; integrator cleared."""
+        self.active = False
+        self._integral = 0.0
+
+    def measured_force(self, state: RobotState) -> float:
+        """Pressing force along ``-n`` [N] from the state's ``f_ext``."""
+        f = state.f_ext
+        n = self.normal
+        return -float(n[0] * f[0] + n[1] * f[1] + n[2] * f[2])
+
+    def compute_error(self, terms: DynamicsTerms, state: RobotState) -> NDArray[np.float64]:
+        """Force error f_des - f_meas [N] and normal tool velocity n^T v [m/s]."""
+        self.measured_force_n = self.measured_force(state)
+        self._error[0] = self.desired_force_n - self.measured_force_n
+        v = terms.twist
+        n = self.normal
+        self._error[1] = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
+        return self._error
+
+    def compute_qp_objective(
+        self, terms: DynamicsTerms, state: RobotState, dt: float
+    ) -> Objective:
+        err = self.compute_error(terms, state)
+        A, b = self.A, self.b
+        if not self.active:
+            A[:] = 0.0
+            b[:] = 0.0
+            self.reference_force_n = 0.0
+            return Objective(A, b)
+        f_unsat = self.desired_force_n + self.kp_force * err[0] + self._integral
+        saturated_high = f_unsat >= self.max_force_n and err[0] > 0.0
+        saturated_low = f_unsat <= 0.0 and err[0] < 0.0
+        if not (saturated_high or saturated_low):
+            self._integral += self.ki_force * dt * err[0]
+            self._integral = min(max(self._integral, -self.integral_limit_n), self.integral_limit_n)
+        f_ref = self.desired_force_n + self.kp_force * err[0] + self._integral
+        f_ref = min(max(f_ref, 0.0), self.max_force_n)
+        self.reference_force_n = f_ref
+        A[0, :] = 0.0
+        A[0, FORCE_INDEX] = 1.0
+        b[0] = f_ref
+        # Normal row, scaled so that its weight relative to the force row is normal_weight.
+        scale = np.sqrt(self.normal_weight / self.weight) if self.weight > 0.0 else 0.0
+        n = self.normal
+        A[1, :N_DDQ] = n @ terms.J[:3]
+        A[1, :N_DDQ] *= scale
+        A[1, FORCE_INDEX] = 0.0
+        drift_n = n[0] * terms.drift[0] + n[1] * terms.drift[1] + n[2] * terms.drift[2]
+        b[1] = scale * (-self.kd_normal * err[1] - drift_n)
+        return Objective(A, b)
+
+    def reset(self) -> None:
+        """Clear the force integrator."""
+        self._integral = 0.0

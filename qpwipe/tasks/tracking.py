@@ -1,0 +1,172 @@
+"""Cartesian tracking of the tool: position and orientation with PD feedback and feedforward."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from qpwipe._validation import finite_matrix, finite_vector, nonnegative_float
+from qpwipe.dynamics import DynamicsTerms
+from qpwipe.errors import QpwipeValueError
+from qpwipe.state import RobotState
+from qpwipe.tasks.task import N_DDQ, Objective, Task
+
+
+def _check_rotation(name: str, value: object) -> NDArray[np.float64]:
+    R = finite_matrix(name, value, (3, 3))
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0.0:
+        raise QpwipeValueError(f"{name} must be a rotation matrix (orthonormal, det +1)")
+    return R
+
+
+class CartesianTrackingTask(Task):
+    """Track a tool reference ``(p, v, a)`` and an orientation reference, per axis.
+
+    The desired tool acceleration (base frame) is
+
+    ``a_des = a_ref + kp_pos (p_ref - p) + kd_pos (v_ref - v) + ki_pos int(p_ref - p)``
+    ``alpha_des = dw_ref + kp_rot log3(R_ref R^T) + kd_rot (w_ref - w)``
+
+    and the task asks ``J ddq + dJ dq = [a_des; alpha_des]`` for the selected axes. The linear
+    rows are expressed in a *selection frame* (the board frame: axes x, y in the board plane,
+    z along its normal), so that the normal axis can be handed to the force task while the two
+    in-plane axes and the orientation keep being tracked.
+
+    Args:
+        name: Task name.
+        weight: Task weight [1/(m/s^2)^2].
+        kp_pos: Position stiffness [1/s^2]. kd_pos: position damping [1/s].
+        kp_rot: Orientation stiffness [1/s^2]. kd_rot: orientation damping [1/s].
+        ki_pos: Integral gain on the position error [1/s^3] (0 by default), integrated in the
+            selection frame on the selected linear axes only.
+        integral_limit_m_s: Bound on each component of ``ki_pos * int(e)`` [m/s^2]
+            (anti-windup).
+    """
+
+    def __init__(
+        self,
+        name: str = "tracking",
+        weight: float = 1.0,
+        kp_pos: float = 900.0,
+        kd_pos: float = 60.0,
+        kp_rot: float = 400.0,
+        kd_rot: float = 40.0,
+        ki_pos: float = 0.0,
+        integral_limit_m_s: float = 2.0,
+    ) -> None:
+        super().__init__(name, weight, rows=6)
+        self.kp_pos = nonnegative_float("kp_pos", kp_pos)
+        self.kd_pos = nonnegative_float("kd_pos", kd_pos)
+        self.kp_rot = nonnegative_float("kp_rot", kp_rot)
+        self.kd_rot = nonnegative_float("kd_rot", kd_rot)
+        self.ki_pos = nonnegative_float("ki_pos", ki_pos)
+        self.integral_limit_m_s = nonnegative_float("integral_limit_m_s", integral_limit_m_s)
+        self.p_ref = np.zeros(3)
+        self.v_ref = np.zeros(3)
+        self.a_ref = np.zeros(3)
+        self.R_ref = np.eye(3)
+        self.w_ref = np.zeros(3)
+        self.dw_ref = np.zeros(3)
+        self.selection_rotation = np.eye(3)
+        self.axis_weights = np.ones(6)
+        self._integral = np.zeros(3)
+        self._a_des = np.zeros(6)
+        self._tmp3 = np.zeros(3)
+        self._sqrt_w = np.ones(6)
+        self.has_reference = False
+
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        return ("kp_pos", "kd_pos", "kp_rot", "kd_rot", "ki_pos", "integral_limit_m_s")
+
+    def set_reference(
+        self,
+        position: NDArray[np.float64],
+        velocity: NDArray[np.float64] | None = None,
+        acceleration: NDArray[np.float64] | None = None,
+        rotation: NDArray[np.float64] | None = None,
+        angular_velocity: NDArray[np.float64] | None = None,
+        angular_acceleration: NDArray[np.float64] | None = None,
+    ) -> None:
+        """Set the tool reference, base frame: position [m], velocity [m/s], acceleration
+        [m/s^2], orientation (3x3 rotation; unchanged when None), angular velocity [rad/s] and
+        acceleration [rad/s^2]. Omitted rates are zero. Values are checked (this is the API for
+        users; the 1 kHz path writes the arrays ``p_ref`` etc. in place)."""
+        self.p_ref[:] = finite_vector("position", position, 3)
+        self.v_ref[:] = 0.0 if velocity is None else finite_vector("velocity", velocity, 3)
+        self.a_ref[:] = (
+            0.0 if acceleration is None else finite_vector("acceleration", acceleration, 3)
+        )
+        if rotation is not None:
+            self.R_ref[:] = _check_rotation("rotation", rotation)
+        self.w_ref[:] = (
+            0.0
+            if angular_velocity is None
+            else finite_vector("angular_velocity", angular_velocity, 3)
+        )
+        self.dw_ref[:] = (
+            0.0
+            if angular_acceleration is None
+            else finite_vector("angular_acceleration", angular_acceleration, 3)
+        )
+        self.has_reference = True
+
+    def set_selection(
+        self, rotation: NDArray[np.float64], axis_weights: NDArray[np.float64]
+    ) -> None:
+        """Set the selection frame (base-frame rotation whose columns are its axes) and the six
+        per-axis weights ``[x, y, z, rx, ry, rz]`` (linear axes in the selection frame,
+        angular axes in the base frame); a zero weight releases that axis."""
+        self.selection_rotation[:] = _check_rotation("selection rotation", rotation)
+        w = finite_vector("axis_weights", axis_weights, 6)
+        if np.any(w < 0.0):
+            raise QpwipeValueError(f"axis_weights must be >= 0, got {w.tolist()}")
+        self.axis_weights[:] = w
+
+    def compute_error(self, terms: DynamicsTerms, state: RobotState) -> NDArray[np.float64]:
+        """Position error p_ref - p [m] and orientation error log3(R_ref R^T) [rad], base frame."""
+        np.subtract(self.p_ref, terms.position, out=self._error[:3])
+        self._error[3:] = pin.log3(self.R_ref @ terms.rotation.T)
+        return self._error
+
+    def in_plane_error(self, terms: DynamicsTerms) -> NDArray[np.float64]:
+        """Position error [m] expressed in the selection frame (x, y in plane, z normal)."""
+        return self.selection_rotation.T @ (self.p_ref - terms.position)
+
+    def compute_qp_objective(
+        self, terms: DynamicsTerms, state: RobotState, dt: float
+    ) -> Objective:
+        err = self.compute_error(terms, state)
+        a = self._a_des
+        v = terms.twist
+        # linear: a_ref + kp e + kd (v_ref - v) + integral
+        np.subtract(self.v_ref, v[:3], out=self._tmp3)
+        a[:3] = self.a_ref + self.kp_pos * err[:3] + self.kd_pos * self._tmp3
+        S = self.selection_rotation
+        if self.ki_pos > 0.0:
+            # Integrate in the selection frame, on the selected axes only, so that an axis
+            # handed to the force task does not wind up.
+            self._integral += (self.ki_pos * dt) * (S.T @ err[:3]) * (self.axis_weights[:3] > 0.0)
+            np.clip(
+                self._integral,
+                -self.integral_limit_m_s,
+                self.integral_limit_m_s,
+                out=self._integral,
+            )
+            a[:3] += S @ self._integral
+        a[3:] = self.dw_ref + self.kp_rot * err[3:] + self.kd_rot * (self.w_ref - v[3:])
+        a -= terms.drift
+        np.sqrt(self.axis_weights, out=self._sqrt_w)
+        A = self.A
+        A[:3, :N_DDQ] = S.T @ terms.J[:3]
+        A[3:, :N_DDQ] = terms.J[3:]
+        self.b[:3] = S.T @ a[:3]
+        self.b[3:] = a[3:]
+        A[:, :N_DDQ] *= self._sqrt_w[:, None]
+        self.b *= self._sqrt_w
+        return Objective(A, self.b)
+
+    def reset(self) -> None:
+        """Clear the position integrator."""
+        self._integral[:] = 0.0
