@@ -78,7 +78,7 @@ class ControllerConfig:
     kd_pos: float = 60.0
     kp_rot: float = 400.0
     kd_rot: float = 40.0
-    ki_pos: float = 0.0
+    ki_pos: float = 6000.0
     kp_force: float = 0.5
     ki_force: float = 20.0
     force_integral_limit_n: float = 20.0

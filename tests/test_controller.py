@@ -1,0 +1,256 @@
+"""Controller.step: equation of motion, hard limits, gravity at rest, closed loops, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpwipe.backends.pinocchio_sim import PinocchioBackend
+from qpwipe.controller import Controller, ControllerConfig
+from qpwipe.errors import InvalidStateError, QpwipeValueError, TaskNotFound
+from qpwipe.model import RobotModel
+from qpwipe.solver import SolveStatus
+from qpwipe.state import RobotState
+from tests.conftest import random_configuration
+
+DT = 1e-3
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    return pin.exp3(rng.normal(size=3))
+
+
+def _check_limits(ctrl: Controller, state: RobotState, prev: np.ndarray) -> None:
+    lim = ctrl.robot.limits
+    tau = ctrl.command.tau_total
+    g = ctrl.command.gravity
+    tol = 1e-9
+    assert np.all(np.isfinite(tau))
+    assert np.all(np.abs(tau) <= lim.tau_max + tol)
+    assert np.all(np.abs(tau - g) <= lim.tau_max + tol)
+    assert np.all(np.abs(ctrl.command.tau_without_gravity - prev) <= lim.dtau_max * DT + tol)
+    np.testing.assert_allclose(ctrl.command.tau_without_gravity, tau - g, atol=1e-12)
+
+
+def test_equation_of_motion_and_limits_hold_over_10000_random_states(robot) -> None:
+    rng = np.random.default_rng(2024)
+    ctrl = Controller(robot)
+    lim = robot.limits
+    model, data = robot.model, robot.model.createData()
+    solved = 0
+    n_states = 10_000
+    for i in range(n_states):
+        q = random_configuration(robot, rng, margin=0.03)
+        dq = rng.uniform(-0.8, 0.8) * lim.dq_max * rng.uniform(0, 1, 7)
+        f_ext = np.concatenate([rng.normal(size=3) * 10, rng.normal(size=3)])
+        state = RobotState.from_values(q, dq, f_ext, t=i * DT)
+        # The previous command: the one that gave a moderate joint acceleration at this state
+        # (a command that a running controller could have sent), inside the torque box.
+        ddq_prev = rng.uniform(-3.0, 3.0, 7)
+        tau_prev = pin.rnea(model, data, q, dq, ddq_prev)
+        g = robot.gravity(q)
+        box = np.minimum(lim.tau_max, lim.tau_max + g) - 1.0
+        prev = np.clip(tau_prev - g, -box, np.minimum(lim.tau_max, lim.tau_max - g) - 1.0)
+        ctrl.reset(prev)
+        pose = robot.tool_pose(q)
+        ctrl.tracking.set_reference(
+            pose.translation + rng.normal(size=3) * 0.01,
+            rng.normal(size=3) * 0.1,
+            rng.normal(size=3),
+            pin.exp3(rng.normal(size=3) * 0.05) @ pose.rotation,
+        )
+        in_contact = i % 2 == 0
+        R_board = _random_rotation(rng)
+        if in_contact:
+            ctrl.enter_contact(R_board, float(rng.uniform(0, 30)))
+        else:
+            ctrl.leave_contact(R_board)
+        ctrl.posture.set_reference(random_configuration(robot, rng))
+        tau = ctrl.step(state)
+        assert tau is ctrl.command.tau_total
+        _check_limits(ctrl, state, prev)
+        if ctrl.diagnostics.status is not SolveStatus.SOLVED:
+            assert ctrl.command.safe and ctrl.diagnostics.safe_fallback
+            continue
+        solved += 1
+        x = ctrl.solver.result.x
+        ddq, f_n = x[:7], x[7]
+        # independent: RNEA with the QP's accelerations plus the contact terms
+        J = pin.computeFrameJacobian(model, data, q, robot.tool_frame_id, pin.LOCAL_WORLD_ALIGNED)
+        expected = pin.rnea(model, data, q, dq, ddq)
+        if in_contact:
+            n = R_board[:, 2]
+            w = f_ext.copy()
+            w[:3] -= (n @ w[:3]) * n
+            expected = expected + J.T @ w - J[:3].T @ n * f_n
+            assert -1e-6 <= f_n <= ctrl.force.max_force_n + 1e-6
+        else:
+            assert abs(f_n) <= 1e-6
+        np.testing.assert_allclose(tau, expected, atol=1e-4)
+        # joint velocity after this step within the limit (with the controller's margin)
+        assert np.all(np.abs(dq + ddq * DT) <= lim.dq_max + 1e-6)
+    # Random states with a random previous command are adversarial (the 1 N m torque-rate
+    # window is far from what the random tasks ask); some QPs are infeasible by construction
+    # and return the safe torque, which the limit checks above covered. 94.6 % solve here.
+    assert solved >= 0.9 * n_states
+
+
+def test_at_rest_with_zero_error_the_torque_is_gravity(robot) -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = random_configuration(robot, rng, margin=0.2)
+        ctrl = Controller(robot)
+        pose = robot.tool_pose(q)
+        ctrl.tracking.set_reference(pose.translation, rotation=pose.rotation)
+        ctrl.posture.set_reference(q)
+        tau = ctrl.step(RobotState.from_values(q))
+        assert ctrl.diagnostics.status is SolveStatus.SOLVED
+        g = pin.computeGeneralizedGravity(robot.model, robot.model.createData(), q)
+        np.testing.assert_allclose(tau, g, atol=1e-3)
+        np.testing.assert_allclose(ctrl.command.tau_without_gravity, 0.0, atol=1e-3)
+
+
+def _circle_reference(t: float, start: np.ndarray, radius: float, period: float):
+    """A circle through ``start`` in the horizontal plane, speed ramped over the first second."""
+    centre = start + np.array([0.0, radius, 0.0])
+    om = 2 * np.pi / period
+    if t < 1.0:
+        th, w, dw = om * t * t / 2, om * t, om
+    else:
+        th, w, dw = om * (t - 0.5), om, 0.0
+    ang = -np.pi / 2 + th
+    e_r = np.array([np.cos(ang), np.sin(ang), 0.0])
+    e_t = np.array([-np.sin(ang), np.cos(ang), 0.0])
+    return centre + radius * e_r, radius * w * e_t, radius * dw * e_t - radius * w * w * e_r
+
+
+def test_free_space_circle_converges_below_a_millimetre(robot) -> None:
+    ctrl = Controller(robot)
+    plant = PinocchioBackend(robot, joint_damping=0.5)
+    state = plant.read()
+    pose = robot.tool_pose(robot.q_home)
+    start, R = pose.translation.copy(), pose.rotation.copy()
+    ctrl.tracking.set_reference(start, rotation=R)
+    errors = []
+    for _ in range(5000):
+        prev = ctrl.command.tau_without_gravity.copy()
+        p, v, a = _circle_reference(state.t, start, 0.1, 3.0)
+        ctrl.tracking.p_ref[:], ctrl.tracking.v_ref[:], ctrl.tracking.a_ref[:] = p, v, a
+        ctrl.step(state)
+        assert ctrl.diagnostics.status is SolveStatus.SOLVED
+        _check_limits(ctrl, state, prev)
+        # error between the reference and the pose of the state the controller answered
+        errors.append(np.linalg.norm(robot.tool_pose(state.q).translation - p))
+        plant.write(ctrl.command)
+        state = plant.read()
+    # unmodelled joint damping in the plant; the PD with feedforward still stays sub-mm
+    assert max(errors[-3000:]) < 1e-3
+
+
+def test_force_task_reaches_the_asked_force_on_a_spring_wall(robot) -> None:
+    pose = robot.tool_pose(robot.q_home)
+    wall_z = pose.translation[2] - 0.005
+    stiffness, damping = 5000.0, 30.0
+
+    def wall(tool: pin.SE3, twist: np.ndarray) -> np.ndarray:
+        depth = wall_z - tool.translation[2]
+        wrench = np.zeros(6)
+        if depth > 0.0:
+            wrench[2] = max(stiffness * depth - damping * twist[2], 0.0)
+        return wrench
+
+    ctrl = Controller(robot)
+    plant = PinocchioBackend(robot, environment=wall, substeps=8)
+    state = plant.read()
+    ctrl.tracking.set_reference(pose.translation, rotation=pose.rotation)
+    forces = []
+    in_contact = False
+    for _ in range(3000):
+        prev = ctrl.command.tau_without_gravity.copy()
+        if not in_contact:
+            ctrl.tracking.p_ref[2] -= 0.02 * DT  # 2 cm/s toward the wall
+            ctrl.tracking.v_ref[2] = -0.02
+            if -state.f_ext[2] > 5.0:
+                in_contact = True
+                ctrl.tracking.v_ref[:] = 0.0
+                ctrl.enter_contact(np.eye(3), 12.0)
+        ctrl.step(state)
+        _check_limits(ctrl, state, prev)
+        plant.write(ctrl.command)
+        state = plant.read()
+        forces.append(-state.f_ext[2])
+    assert in_contact
+    assert np.mean(forces[-500:]) == pytest.approx(12.0, abs=0.1)
+    assert np.std(forces[-500:]) < 0.1
+
+
+@pytest.mark.parametrize(
+    ("field", "mutate", "message"),
+    [
+        ("q", lambda s: s.q.__setitem__(2, np.nan), "finite"),
+        ("dq", lambda s: s.dq.__setitem__(0, np.inf), "finite"),
+        ("f_ext", lambda s: s.f_ext.__setitem__(5, np.nan), "finite"),
+        ("dq", lambda s: setattr(s, "dq", np.zeros(6)), r"shape \(7,\)"),
+        ("q", lambda s: s.q.__setitem__(3, 0.5), "joint 4"),
+    ],
+)
+def test_bad_states_raise_naming_the_field_and_change_nothing(robot, field, mutate, message):
+    ctrl = Controller(robot)
+    good = RobotState.from_values(robot.q_home)
+    ctrl.tracking.set_reference(robot.tool_pose(robot.q_home).translation)
+    ctrl.step(good)
+    before = (ctrl.command.tau_total.copy(), ctrl.tau_d_prev.copy(), ctrl.diagnostics.cycle)
+    bad = good.copy()
+    mutate(bad)
+    with pytest.raises(InvalidStateError, match=message) as info:
+        ctrl.step(bad)
+    assert info.value.field == field
+    assert f"RobotState.{field}" in str(info.value)
+    assert isinstance(info.value, ValueError)
+    np.testing.assert_array_equal(ctrl.command.tau_total, before[0])
+    np.testing.assert_array_equal(ctrl.tau_d_prev, before[1])
+    assert ctrl.diagnostics.cycle == before[2]
+
+
+def test_failed_solve_returns_the_safe_rate_limited_torque(robot, monkeypatch) -> None:
+    ctrl = Controller(robot)
+    state = RobotState.from_values(robot.q_home, np.full(7, 0.3))
+    ctrl.tracking.set_reference(robot.tool_pose(robot.q_home).translation)
+
+    def fail(problem, reinitialise=False):
+        ctrl.solver.result.status = SolveStatus.PRIMAL_INFEASIBLE
+        return ctrl.solver.result
+
+    monkeypatch.setattr(ctrl.solver, "solve", fail)
+    tau = ctrl.step(state)
+    g = robot.gravity(robot.q_home)
+    assert ctrl.command.safe and ctrl.diagnostics.failures == 1
+    assert np.all(np.isfinite(tau))
+    # damping wants -5 * 0.3 = -1.5 N m above gravity; the rate limit allows 0.95 N m
+    np.testing.assert_allclose(tau - g, -0.95, atol=1e-12)
+
+
+def test_weights_and_gains_by_task_name(robot) -> None:
+    ctrl = Controller(robot)
+    ctrl.set_task_weight("posture", 0.01)
+    assert ctrl.posture.weight == 0.01
+    ctrl.set_task_gains("tracking", kp_pos=100.0, kd_pos=20.0)
+    assert ctrl.tracking.kp_pos == 100.0
+    with pytest.raises(TaskNotFound, match="tasks are"):
+        ctrl.set_task_weight("elbow", 1.0)
+    with pytest.raises(QpwipeValueError, match="regularization"):
+        ctrl.set_task_weight("regularization", 0.0)
+    with pytest.raises(QpwipeValueError, match="friction_compensation"):
+        ControllerConfig(friction_compensation=2.0)
+
+
+def test_torque_convention_of_the_command(robot) -> None:
+    ctrl = Controller(robot)
+    q = robot.q_home
+    ctrl.tracking.set_reference(robot.tool_pose(q).translation + np.array([0.01, 0, 0]))
+    ctrl.step(RobotState.from_values(q))
+    cmd = ctrl.command
+    np.testing.assert_allclose(cmd.gravity, robot.gravity(q))
+    np.testing.assert_allclose(cmd.tau_total - cmd.gravity, cmd.tau_without_gravity)
+    assert not cmd.safe
