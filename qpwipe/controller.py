@@ -4,11 +4,11 @@ See docs/formulation.md for the formulation. In short, the QP variable is
 ``x = [ddq (7) [rad/s^2]; f_n [N]]`` and the torque follows from the rigid-body dynamics with
 the measured contact wrench,
 
-    tau = M ddq + h + J^T w_comp - J_lin^T n f_n
+    tau = M ddq + h + J_lin^T f_fric - J_lin^T n f_n
 
-where ``w_comp`` is the measured wrench at the tool minus its normal component (friction and
-moments the pad meets, compensated instead of fought with stiffness) and ``f_n`` is the normal
-force the robot commands along ``-n``. The tasks (tracking, force, posture, regularisation)
+where ``f_fric`` is the measured sliding friction along the reference's sliding direction
+(compensated instead of fought with stiffness) and ``f_n`` is the normal force the robot
+commands along ``-n``. The tasks (tracking, force, posture, regularisation)
 make the cost; joint position, velocity, torque and torque-rate limits are hard constraints.
 
 Torque convention: :meth:`Controller.step` returns the *total* joint torque [N m], gravity
@@ -31,7 +31,7 @@ from qpwipe.constraints import JointAccelerationBounds, TorqueBounds
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.errors import InvalidStateError, QpwipeValueError, TaskNotFound
 from qpwipe.model import RobotModel
-from qpwipe.solver import ProxQPSolver, QPProblem, SolverSettings, SolveStatus
+from qpwipe.solver import ProxQPSolver, QPProblem, QPSolver, SolverSettings, SolveStatus
 from qpwipe.state import RobotState, TorqueCommand
 from qpwipe.tasks import (
     FORCE_INDEX,
@@ -58,8 +58,11 @@ class ControllerConfig:
             force PI; ``max_force_n`` bounds the commanded normal force.
         kd_normal [1/s], normal_weight: damping of the normal motion while in contact.
         posture_kp [1/s^2], posture_kd [1/s]: posture task gains.
-        friction_compensation [-]: fraction of the measured tangential wrench fed forward
-            while in contact (1 = full compensation, 0 = none).
+        friction_compensation [-]: fraction of the measured sliding friction fed forward while
+            in contact (1 = full compensation, 0 = none); see :meth:`_friction_feedforward`.
+        friction_max_coefficient [-]: the fed-forward friction is at most this times the
+            measured pressing force.
+        sliding_speed_m_s [m/s]: below this in-plane reference speed nothing is fed forward.
         wrench_filter_hz [Hz]: first-order low-pass on the measured wrench (0 = off).
         safe_damping [N m s/rad]: joint damping of the safe hold torque.
         position_margin_rad [rad], velocity_margin [-], braking_fraction [-],
@@ -84,10 +87,13 @@ class ControllerConfig:
     force_integral_limit_n: float = 20.0
     max_force_n: float = 60.0
     kd_normal: float = 20.0
+    admittance_m_s_per_n: float = 0.0
     normal_weight: float = 1.0
     posture_kp: float = 25.0
     posture_kd: float = 10.0
     friction_compensation: float = 1.0
+    friction_max_coefficient: float = 1.0
+    sliding_speed_m_s: float = 1e-3
     wrench_filter_hz: float = 0.0
     safe_damping: float = 5.0
     position_margin_rad: float = 0.02
@@ -105,6 +111,7 @@ class ControllerConfig:
             "kp_pos", "kd_pos", "kp_rot", "kd_rot", "ki_pos", "kp_force", "ki_force",
             "force_integral_limit_n", "kd_normal", "normal_weight", "posture_kp", "posture_kd",
             "wrench_filter_hz", "safe_damping", "state_limit_tolerance_rad",
+            "friction_max_coefficient", "sliding_speed_m_s", "admittance_m_s_per_n",
         ):
             nonnegative_float(name, getattr(self, name))
         positive_float("max_force_n", self.max_force_n)
@@ -166,6 +173,8 @@ class Controller:
     Args:
         robot: The robot model (a default Panda with the wiping pad when None).
         config: Gains, weights and margins.
+        solver: Another QP solver (e.g. :class:`~qpwipe.solver.QpsolversSolver`); proxsuite's
+            dense solver, built once and warm-started, by default.
 
     Usage::
 
@@ -175,7 +184,12 @@ class Controller:
         backend.write(ctrl.command)                  # the backend picks its convention
     """
 
-    def __init__(self, robot: RobotModel | None = None, config: ControllerConfig | None = None):
+    def __init__(
+        self,
+        robot: RobotModel | None = None,
+        config: ControllerConfig | None = None,
+        solver: QPSolver | None = None,
+    ) -> None:
         self.robot = robot if robot is not None else RobotModel()
         self.config = config if config is not None else ControllerConfig()
         cfg = self.config
@@ -190,6 +204,7 @@ class Controller:
             weight=cfg.force_weight, kp_force=cfg.kp_force, ki_force=cfg.ki_force,
             integral_limit_n=cfg.force_integral_limit_n, kd_normal=cfg.kd_normal,
             normal_weight=cfg.normal_weight, max_force_n=cfg.max_force_n,
+            admittance_m_s_per_n=cfg.admittance_m_s_per_n,
         )
         self.posture = PostureTask(
             self.robot.q_home, weight=cfg.posture_weight, kp=cfg.posture_kp, kd=cfg.posture_kd
@@ -203,7 +218,9 @@ class Controller:
         )
         self.torque_bounds = TorqueBounds(limits, cfg.dt, cfg.torque_margin, cfg.rate_margin)
         self.problem = QPProblem(N_VARIABLES, N_DDQ)
-        self.solver = ProxQPSolver(N_VARIABLES, N_DDQ, cfg.solver)
+        self.solver: QPSolver = (
+            solver if solver is not None else ProxQPSolver(N_VARIABLES, N_DDQ, cfg.solver)
+        )
         self.command = TorqueCommand()
         self.diagnostics = StepDiagnostics(task_residuals={name: 0.0 for name in self.tasks})
         self.tau_d_prev = np.zeros(N_DDQ)
@@ -211,7 +228,8 @@ class Controller:
         self._d = np.zeros(N_DDQ)
         self._tau = np.zeros(N_DDQ)
         self._wrench = np.zeros(6)
-        self._wrench_comp = np.zeros(6)
+        self._friction_force = np.zeros(3)
+        self._slide_direction = np.zeros(3)
         self._wrench_filtered = False
         self._friction_gain = cfg.friction_compensation
         self._filter_alpha = (
@@ -393,19 +411,41 @@ class Controller:
         problem.C[:, FORCE_INDEX] = -(JT[:, :3] @ self.force.normal)
         d = self._d
         np.copyto(d, terms.h)
+        w = self._filtered_wrench(state.f_ext)
         if self.force.active and self._friction_gain > 0.0:
-            w = self._filtered_wrench(state.f_ext)
-            comp = self._wrench_comp
-            np.copyto(comp, w)
-            n = self.force.normal
-            comp[:3] -= (n[0] * w[0] + n[1] * w[1] + n[2] * w[2]) * n
-            comp *= self._friction_gain
-            d += JT @ comp
+            self._friction_feedforward(w)
+            d += JT[:, :3] @ self._friction_force
         else:
-            self._filtered_wrench(state.f_ext)
+            self._friction_force[:] = 0.0
         tau_lo, tau_up = self.torque_bounds.update(terms.g, self.tau_d_prev)
         np.subtract(tau_lo, d, out=problem.l)
         np.subtract(tau_up, d, out=problem.u)
+
+    def _friction_feedforward(self, w: NDArray[np.float64]) -> None:
+        """Measured sliding friction along the reference's sliding direction [N], base frame.
+
+        Only the component along the reference velocity's in-plane direction is fed forward,
+        only while the reference slides, and at most ``friction_max_coefficient`` times the
+        measured pressing force. Compensating the whole measured tangential wrench would be
+        positive feedback wherever the board holds the pad (static friction, moments from the
+        pressure distribution): the compensation would grow the reaction it measures.
+        """
+        n = self.force.normal
+        v = self.tracking.v_ref
+        v_n = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
+        direction = self._slide_direction
+        np.copyto(direction, v)
+        direction -= v_n * n
+        speed = math.sqrt(direction[0] ** 2 + direction[1] ** 2 + direction[2] ** 2)
+        if speed < self.config.sliding_speed_m_s:
+            self._friction_force[:] = 0.0
+            return
+        direction /= speed
+        along = direction[0] * w[0] + direction[1] * w[1] + direction[2] * w[2]
+        pressing = -(n[0] * w[0] + n[1] * w[1] + n[2] * w[2])
+        limit = self.config.friction_max_coefficient * max(pressing, 0.0)
+        magnitude = self._friction_gain * min(max(along, 0.0), limit)
+        np.multiply(direction, magnitude, out=self._friction_force)
 
     def _filtered_wrench(self, f_ext: NDArray[np.float64]) -> NDArray[np.float64]:
         w = self._wrench

@@ -18,6 +18,7 @@ from __future__ import annotations
 import enum
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 import proxsuite
@@ -119,13 +120,16 @@ class SolverSettings:
         max_iter: Iteration limit.
         rho: Proximal parameter (proxsuite's default is 1e-6).
         warm_start: Start from the previous solution (True) or from scratch.
+        reinitialise: Call ``init`` (rebuild the problem) every cycle instead of ``update``, as
+            TSID's proxsuite wrapper does; for comparison only.
     """
 
-    eps_abs: float = 1e-6
+    eps_abs: float = 1e-8
     eps_rel: float = 0.0
     max_iter: int = 200
     rho: float = 1e-7
     warm_start: bool = True
+    reinitialise: bool = False
 
     def __post_init__(self) -> None:
         positive_float("eps_abs", self.eps_abs)
@@ -181,7 +185,7 @@ class ProxQPSolver:
             )
         start = time.perf_counter_ns()
         qp = self._qp
-        if reinitialise or not self._initialised:
+        if reinitialise or self.settings.reinitialise or not self._initialised:
             qp.init(
                 problem.H, problem.g, None, None, problem.C, problem.l, problem.u,
                 problem.lb, problem.ub,
@@ -204,8 +208,63 @@ class ProxQPSolver:
         return result
 
 
-def solve_with_qpsolvers(problem: QPProblem, solver: str = "proxqp") -> NDArray[np.float64]:
+class QPSolver(Protocol):
+    """What the controller needs of a solver: ``solve(problem) -> SolveResult``."""
+
+    result: SolveResult
+
+    def solve(self, problem: QPProblem, reinitialise: bool = False) -> SolveResult: ...
+
+
+class QpsolversSolver:
+    """Solves the cycle's QP through ``qpsolvers`` with any solver it has (no warm start: each
+    call builds the solver's problem anew). Slower than :class:`ProxQPSolver`; for cross-checks
+    and for users who want another solver."""
+
+    def __init__(self, n: int, n_in: int, solver: str = "proxqp") -> None:
+        import qpsolvers
+
+        if solver not in qpsolvers.available_solvers:
+            raise QpwipeValueError(
+                f"solver {solver!r} is not available; qpsolvers has {qpsolvers.available_solvers}"
+            )
+        self.solver = solver
+        self.n = n
+        self.n_in = n_in
+        self.result = SolveResult(x=np.zeros(n))
+        self._G = np.zeros((2 * n_in, n))
+        self._h = np.zeros(2 * n_in)
+
+    def solve(self, problem: QPProblem, reinitialise: bool = False) -> SolveResult:
+        """Solve ``problem`` with the named solver (``G = [C; -C]``, ``h = [u; -l]``)."""
+        import qpsolvers
+
+        start = time.perf_counter_ns()
+        n_in = self.n_in
+        self._G[:n_in] = problem.C
+        np.negative(problem.C, out=self._G[n_in:])
+        self._h[:n_in] = problem.u
+        np.negative(problem.l, out=self._h[n_in:])
+        qp = qpsolvers.Problem(P=problem.H, q=problem.g, G=self._G, h=self._h,
+                               lb=problem.lb, ub=problem.ub)
+        solution = qpsolvers.solve_problem(qp, solver=self.solver)
+        result = self.result
+        if solution.found and solution.x is not None and np.all(np.isfinite(solution.x)):
+            result.status = SolveStatus.SOLVED
+            np.copyto(result.x, solution.x)
+        else:
+            result.status = SolveStatus.PRIMAL_INFEASIBLE
+        result.iterations = 0
+        result.solve_time_us = (time.perf_counter_ns() - start) * 1e-3
+        return result
+
+
+def solve_with_qpsolvers(
+    problem: QPProblem, solver: str = "proxqp", **solver_options: float
+) -> NDArray[np.float64]:
     """Solve ``problem`` with ``qpsolvers`` and the named solver; return x.
+
+    ``solver_options`` go to the solver (e.g. ``eps_abs=1e-12`` for proxqp).
 
     The two-sided rows become ``G x <= h`` with ``G = [C; -C]`` and ``h = [u; -l]``.
 
@@ -226,7 +285,7 @@ def solve_with_qpsolvers(problem: QPProblem, solver: str = "proxqp") -> NDArray[
         lb=problem.lb,
         ub=problem.ub,
     )
-    solution = qpsolvers.solve_problem(qp, solver=solver)
+    solution = qpsolvers.solve_problem(qp, solver=solver, **solver_options)
     if not solution.found or solution.x is None:
         raise QpwipeValueError(f"qpsolvers/{solver} found no solution")
     return np.asarray(solution.x, dtype=np.float64)

@@ -81,9 +81,15 @@ def test_equation_of_motion_and_limits_hold_over_10000_random_states(robot) -> N
         expected = pin.rnea(model, data, q, dq, ddq)
         if in_contact:
             n = R_board[:, 2]
-            w = f_ext.copy()
-            w[:3] -= (n @ w[:3]) * n
-            expected = expected + J.T @ w - J[:3].T @ n * f_n
+            # measured friction along the reference's in-plane direction, capped at mu_max f_n
+            v_ref = ctrl.tracking.v_ref
+            v_plane = v_ref - (n @ v_ref) * n
+            friction = np.zeros(3)
+            if np.linalg.norm(v_plane) >= ctrl.config.sliding_speed_m_s:
+                u = v_plane / np.linalg.norm(v_plane)
+                cap = ctrl.config.friction_max_coefficient * max(-(n @ f_ext[:3]), 0.0)
+                friction = np.clip(u @ f_ext[:3], 0.0, cap) * u
+            expected = expected + J[:3].T @ friction - J[:3].T @ n * f_n
             assert -1e-6 <= f_n <= ctrl.force.max_force_n + 1e-6
         else:
             assert abs(f_n) <= 1e-6

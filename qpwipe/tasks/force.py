@@ -50,6 +50,7 @@ class NormalForceTask(Task):
         kd_normal: float = 20.0,
         normal_weight: float = 1.0,
         max_force_n: float = 60.0,
+        admittance_m_s_per_n: float = 0.0,
     ) -> None:
         super().__init__(name, weight, rows=2)
         self.kp_force = nonnegative_float("kp_force", kp_force)
@@ -58,6 +59,7 @@ class NormalForceTask(Task):
         self.kd_normal = nonnegative_float("kd_normal", kd_normal)
         self.normal_weight = nonnegative_float("normal_weight", normal_weight)
         self.max_force_n = positive_float("max_force_n", max_force_n)
+        self.admittance_m_s_per_n = nonnegative_float("admittance_m_s_per_n", admittance_m_s_per_n)
         self.normal = np.array([0.0, 0.0, 1.0])
         self.desired_force_n = 0.0
         self.active = False
@@ -74,6 +76,7 @@ class NormalForceTask(Task):
             "kd_normal",
             "normal_weight",
             "max_force_n",
+            "admittance_m_s_per_n",
         )
 
     def set_normal(self, normal: NDArray[np.float64]) -> None:
@@ -148,7 +151,9 @@ class NormalForceTask(Task):
         A[1, :N_DDQ] *= scale
         A[1, FORCE_INDEX] = 0.0
         drift_n = n[0] * terms.drift[0] + n[1] * terms.drift[1] + n[2] * terms.drift[2]
-        b[1] = scale * (-self.kd_normal * err[1] - drift_n)
+        # Admittance: the force error asks for a normal velocity into the board (along -n).
+        v_cmd = -self.admittance_m_s_per_n * err[0]
+        b[1] = scale * (self.kd_normal * (v_cmd - err[1]) - drift_n)
         return Objective(A, b)
 
     def reset(self) -> None:

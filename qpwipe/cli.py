@@ -1,0 +1,95 @@
+"""The ``qpwipe`` command: ``wipe``, ``stub``, ``bench``, ``study``."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import sys
+from pathlib import Path
+
+from qpwipe.errors import QpwipeError
+
+
+def _default_out() -> Path:
+    return Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+
+
+def _wipe(args: argparse.Namespace) -> int:
+    from qpwipe.scenario import Scenario, load_scenario, scenario_to_toml
+
+    if args.print_config:
+        sys.stdout.write(scenario_to_toml(Scenario()))
+        return 0
+    scenario = load_scenario(args.config)
+    run_values: dict[str, object] = {}
+    if args.backend is not None:
+        run_values["backend"] = args.backend
+    if args.robot_ip is not None:
+        run_values["robot_ip"] = args.robot_ip
+    if args.controller is not None:
+        run_values["controller"] = args.controller
+    if run_values:
+        scenario = scenario.replace("run", **run_values)
+    if args.stiffness is not None:
+        scenario = scenario.replace("impedance", translational_stiffness=args.stiffness)
+    if args.laps is not None:
+        scenario = scenario.replace("task", laps=args.laps)
+    from qpwipe.wipe import format_summary, run_wipe
+
+    out = Path(args.out) if args.out is not None else _default_out()
+    print(f"qpwipe wipe: controller={scenario.run.controller} backend={scenario.run.backend} "
+          f"realtime={args.realtime} -> {out}")
+    try:
+        result = run_wipe(scenario, out_dir=out, realtime=args.realtime, progress=print,
+                          figures=not args.no_figures)
+    except KeyboardInterrupt:
+        print(f"interrupted; partial log and metrics written to {out}", file=sys.stderr)
+        return 130
+    print(format_summary(result.metrics))
+    print(f"output: {out.resolve()}")
+    return 0 if result.metrics.get("completed") else 1
+
+
+def _stub(argv: list[str]) -> int:
+    from qpwipe.backends.franka_stub import main as stub_main
+
+    return stub_main(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``qpwipe`` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "stub":
+        try:
+            return _stub(argv[1:])
+        except QpwipeError as exc:
+            print(f"qpwipe stub: error: {exc}", file=sys.stderr)
+            return 2
+    parser = argparse.ArgumentParser(prog="qpwipe", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    wipe = sub.add_parser("wipe", help="run the whiteboard-wiping task")
+    wipe.add_argument("--backend", choices=["sim", "franka"], default=None)
+    wipe.add_argument("--robot-ip", default=None, help="robot (or qpwipe stub) address")
+    wipe.add_argument("--config", default=None, help="scenario TOML file")
+    wipe.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
+    wipe.add_argument("--realtime", action="store_true", help="pace the simulation at 1 kHz")
+    wipe.add_argument("--print-config", action="store_true", help="print the default scenario")
+    wipe.add_argument("--controller", choices=["qp", "impedance"], default=None)
+    wipe.add_argument("--stiffness", type=float, default=None,
+                      help="impedance controller's translational stiffness [N/m]")
+    wipe.add_argument("--laps", type=int, default=None)
+    wipe.add_argument("--no-figures", action="store_true")
+    sub.add_parser("stub", help="serve the libfranka protocol on loopback (see qpwipe stub -h)")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "wipe":
+            return _wipe(args)
+    except QpwipeError as exc:
+        print(f"qpwipe {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    parser.error(f"unknown command {args.command}")
+    return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

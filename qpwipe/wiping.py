@@ -1,0 +1,599 @@
+"""The whiteboard-wiping behaviour: the seed's state machine (its section 2.1), made robust.
+
+:class:`WipingBehaviour` sets a controller's task references every cycle, so that its
+:meth:`WipingBehaviour.step` runs the whole task:
+
+``APPROACH``
+    rectilinear path with a trapezoidal profile from home to ``hover_height_m`` above the
+    touch point ``p(0)`` of the circle;
+``DESCEND``
+    (the approach's second leg) along the board normal toward and past the surface, slowly,
+    until the measured pressing force exceeds ``contact_threshold_n`` (the seed's 5 N); the
+    motion stops there and the force task takes over the normal from the measured force;
+``WIPE``
+    the force ramps to ``wipe_force_n``, then the seed's circle is followed for ``laps`` laps
+    under one trapezoidal profile over the arc length, in-plane axes and orientation by the
+    tracking task, the normal by the force task;
+``RETRACT``
+    the force is ramped down, the normal axis handed back to tracking, and the tool lifted
+    along the normal until free and ``retract_distance_m`` away;
+``RETURN``
+    rectilinear path home; then ``DONE`` (holding).
+``FAULT``
+    on a solver failure, a limit breach, a state the controller rejects, or no contact where
+    the board should be: the safe hold torque from then on, with the reason recorded.
+
+Everything is in the base frame, in m, s, N, rad.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from qpwipe._validation import finite_vector, nonnegative_float, positive_float
+from qpwipe.controller import Controller
+from qpwipe.errors import InvalidStateError, QpwipeValueError
+from qpwipe.impedance import ImpedanceController
+from qpwipe.state import RobotState, TorqueCommand
+from qpwipe.trajectory import CircularPath, PathTrajectory, RectilinearPath, TrapezoidalProfile
+
+_MAX_LOSS_EVENTS = 10
+"""Contact losses recorded as events; later ones are only counted (``contact_losses``)."""
+
+
+class Phase(enum.IntEnum):
+    """Phases of the wiping task, in the order they normally happen."""
+
+    APPROACH = 0
+    DESCEND = 1
+    WIPE = 2
+    RETRACT = 3
+    RETURN = 4
+    DONE = 5
+    FAULT = 6
+
+
+@dataclass(frozen=True, slots=True)
+class Board:
+    """The board's surface in the base frame.
+
+    Attributes:
+        surface_point: A point on the board's top surface [m].
+        rotation: Board frame (columns: in-plane x, in-plane y, normal out of the board).
+    """
+
+    surface_point: tuple[float, float, float] = (0.5, 0.0, 0.02)
+    rotation: tuple[tuple[float, ...], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+    @property
+    def point(self) -> NDArray[np.float64]:
+        """``surface_point`` as an array [m]."""
+        return np.array(self.surface_point, dtype=float)
+
+    @property
+    def R(self) -> NDArray[np.float64]:
+        """``rotation`` as a 3x3 array."""
+        return np.array(self.rotation, dtype=float)
+
+    @property
+    def normal(self) -> NDArray[np.float64]:
+        """Unit normal pointing out of the board, base frame."""
+        return self.R[:, 2].copy()
+
+    def project(self, point: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Orthogonal projection of ``point`` [m] on the board plane."""
+        n = self.normal
+        return point - float(n @ (point - self.point)) * n
+
+
+@dataclass(frozen=True, slots=True)
+class WipingConfig:
+    """Every threshold, speed, radius, lap count and force of the task.
+
+    Attributes:
+        circle_center: Centre of the wiping circle [m], base frame (projected on the board).
+        radius_m: Circle radius rho [m] (the seed's 0.1 m).
+        laps: Number of laps under one trapezoidal profile.
+        lap_duration_s: Time per lap [s]; the profile lasts ``laps * lap_duration_s``.
+        hover_height_m: Height above the touch point where the approach ends [m].
+        approach_velocity_m_s, approach_acceleration_m_s2: limits of the approach and return
+            trapezoids [m/s, m/s^2].
+        descend_speed_m_s: Speed toward the board along the normal [m/s].
+        descend_depth_m: How far past the surface the descent may go before it is a fault [m].
+        contact_threshold_n: Pressing force that declares contact [N] (the seed's 5 N).
+        wipe_force_n: Desired pressing force while wiping [N].
+        force_ramp_s: Duration of the force ramps at contact and before retracting [s].
+        contact_lost_threshold_n: Below this force during WIPE the contact counts as lost [N].
+        retract_distance_m, retract_speed_m_s: lift along the normal [m, m/s].
+        release_threshold_n: The tool counts as free below this force [N].
+        done_hold_s: Time held at home before the task reports completion [s].
+    """
+
+    circle_center: tuple[float, float, float] = (0.5, 0.0, 0.02)
+    radius_m: float = 0.1
+    laps: int = 2
+    lap_duration_s: float = 5.0
+    hover_height_m: float = 0.03
+    approach_velocity_m_s: float = 0.2
+    approach_acceleration_m_s2: float = 0.5
+    descend_speed_m_s: float = 0.01
+    descend_depth_m: float = 0.03
+    contact_threshold_n: float = 5.0
+    wipe_force_n: float = 10.0
+    force_ramp_s: float = 0.5
+    contact_lost_threshold_n: float = 1.0
+    retract_distance_m: float = 0.05
+    retract_speed_m_s: float = 0.05
+    release_threshold_n: float = 1.0
+    done_hold_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        finite_vector("circle_center", self.circle_center, 3)
+        for name in (
+            "radius_m", "lap_duration_s", "hover_height_m", "approach_velocity_m_s",
+            "approach_acceleration_m_s2", "descend_speed_m_s", "descend_depth_m",
+            "contact_threshold_n", "wipe_force_n", "force_ramp_s", "retract_distance_m",
+            "retract_speed_m_s",
+        ):
+            positive_float(name, getattr(self, name))
+        for name in ("contact_lost_threshold_n", "release_threshold_n", "done_hold_s"):
+            nonnegative_float(name, getattr(self, name))
+        if not isinstance(self.laps, int) or isinstance(self.laps, bool) or self.laps < 1:
+            raise QpwipeValueError(f"laps must be an integer >= 1, got {self.laps!r}")
+        if self.contact_lost_threshold_n >= self.wipe_force_n:
+            raise QpwipeValueError(
+                f"contact_lost_threshold_n ({self.contact_lost_threshold_n} N) must be below "
+                f"wipe_force_n ({self.wipe_force_n} N)"
+            )
+
+    @property
+    def wipe_duration_s(self) -> float:
+        """Duration of the circular motion [s]."""
+        return self.laps * self.lap_duration_s
+
+
+class ReferenceSink(Protocol):
+    """How the behaviour talks to a controller (QP or impedance)."""
+
+    command: TorqueCommand
+
+    def track(
+        self,
+        p: NDArray[np.float64],
+        v: NDArray[np.float64],
+        a: NDArray[np.float64],
+        R: NDArray[np.float64],
+        w: NDArray[np.float64],
+        dw: NDArray[np.float64],
+    ) -> None: ...
+
+    def press(self, board_rotation: NDArray[np.float64], force_n: float) -> None: ...
+
+    def release(self) -> None: ...
+
+    def step(self, state: RobotState) -> NDArray[np.float64]: ...
+
+    def hold(self, state: RobotState) -> NDArray[np.float64]: ...
+
+    def solver_failed(self) -> bool: ...
+
+
+class QPSink:
+    """Drives :class:`~qpwipe.controller.Controller`: tracking references, force task."""
+
+    def __init__(self, controller: Controller) -> None:
+        self.controller = controller
+        self.command = controller.command
+        self._board_R = np.eye(3)
+        self._pressing = False
+
+    def track(self, p, v, a, R, w, dw) -> None:  # type: ignore[no-untyped-def]
+        t = self.controller.tracking
+        np.copyto(t.p_ref, p)
+        np.copyto(t.v_ref, v)
+        np.copyto(t.a_ref, a)
+        np.copyto(t.R_ref, R)
+        np.copyto(t.w_ref, w)
+        np.copyto(t.dw_ref, dw)
+        t.has_reference = True
+
+    def press(self, board_rotation: NDArray[np.float64], force_n: float) -> None:
+        if not self._pressing:
+            self.controller.enter_contact(board_rotation, force_n)
+            self._board_R[:] = board_rotation
+            self._pressing = True
+        else:
+            self.controller.force.desired_force_n = force_n
+
+    def release(self) -> None:
+        if self._pressing:
+            self.controller.leave_contact(self._board_R)
+            self._pressing = False
+
+    def step(self, state: RobotState) -> NDArray[np.float64]:
+        return self.controller.step(state)
+
+    def hold(self, state: RobotState) -> NDArray[np.float64]:
+        return self.controller.hold(state)
+
+    def solver_failed(self) -> bool:
+        return self.controller.diagnostics.safe_fallback
+
+
+class ImpedanceSink:
+    """Drives :class:`~qpwipe.impedance.ImpedanceController` the seed's way: the equilibrium
+    pose follows the path, and pressing puts it ``force / K`` below the board surface."""
+
+    def __init__(self, controller: ImpedanceController) -> None:
+        self.controller = controller
+        self.command = controller.command
+        self._depth = 0.0
+        self._normal = np.array([0.0, 0.0, 1.0])
+        self._target = np.zeros(3)
+
+    def track(self, p, v, a, R, w, dw) -> None:  # type: ignore[no-untyped-def]
+        np.copyto(self._target, p)
+        if self._depth > 0.0:
+            self._target -= self._depth * self._normal
+        self.controller.set_target(self._target, R)
+
+    def press(self, board_rotation: NDArray[np.float64], force_n: float) -> None:
+        self._normal[:] = np.asarray(board_rotation)[:, 2]
+        stiffness = float(self.controller.stiffness_target[2])
+        self._depth = force_n / stiffness if stiffness > 0.0 else 0.0
+
+    def release(self) -> None:
+        self._depth = 0.0
+
+    def step(self, state: RobotState) -> NDArray[np.float64]:
+        return self.controller.step(state)
+
+    def hold(self, state: RobotState) -> NDArray[np.float64]:
+        return self.controller.hold(state)
+
+    def solver_failed(self) -> bool:
+        return False
+
+
+def make_sink(controller: Controller | ImpedanceController) -> ReferenceSink:
+    """The :class:`ReferenceSink` for a QP or impedance controller."""
+    if isinstance(controller, Controller):
+        return QPSink(controller)
+    if isinstance(controller, ImpedanceController):
+        return ImpedanceSink(controller)
+    raise QpwipeValueError(f"unsupported controller type {type(controller).__name__}")
+
+
+def _wipe_orientation(home_rotation: NDArray[np.float64], normal: NDArray[np.float64]
+                      ) -> NDArray[np.float64]:
+    """The rotation closest to ``home_rotation`` whose z axis is ``-normal`` (pad face down)."""
+    z = home_rotation[:, 2]
+    target = -normal / np.linalg.norm(normal)
+    axis = np.cross(z, target)
+    s, c = float(np.linalg.norm(axis)), float(z @ target)
+    if s < 1e-12:
+        if c > 0.0:
+            return home_rotation.copy()
+        # Opposite: turn half a turn about the home x axis.
+        return pin.exp3(math.pi * home_rotation[:, 0]) @ home_rotation
+    return pin.exp3(axis / s * math.atan2(s, c)) @ home_rotation
+
+
+class _PoseSegment:
+    """A rectilinear move with orientation slerp, both under one trapezoidal profile."""
+
+    def __init__(self, start: NDArray[np.float64], end: NDArray[np.float64],
+                 R_start: NDArray[np.float64], R_end: NDArray[np.float64],
+                 v_max: float, a_max: float, t_start: float) -> None:
+        length = float(np.linalg.norm(end - start))
+        self.R_start = R_start.copy()
+        self.rotvec = pin.log3(R_start.T @ R_end)
+        self.t_start = t_start
+        if length < 1e-9:
+            self.trajectory: PathTrajectory | None = None
+            self.point = end.copy()
+            rot_profile_length = 1.0
+            self.profile = TrapezoidalProfile.from_limits(0.0, rot_profile_length, 1.0, 1.0)
+            self.length = 0.0
+        else:
+            self.profile = TrapezoidalProfile.from_limits(0.0, length, v_max, a_max)
+            self.trajectory = PathTrajectory(RectilinearPath(start, end), self.profile, t_start)
+            self.point = end.copy()
+            self.length = length
+        self.t_end = t_start + self.profile.t_f
+
+    def sample(self, t: float, p: NDArray[np.float64], v: NDArray[np.float64],
+               a: NDArray[np.float64], R: NDArray[np.float64], w: NDArray[np.float64],
+               dw: NDArray[np.float64]) -> None:
+        if self.trajectory is None:
+            np.copyto(p, self.point)
+            v[:] = 0.0
+            a[:] = 0.0
+        else:
+            self.trajectory.sample_into(t, p, v, a)
+        s, ds, dds = self.profile.sample_scalar(t - self.t_start)
+        total = self.length if self.length > 0.0 else self.profile.q_f
+        frac, dfrac, ddfrac = s / total, ds / total, dds / total
+        np.copyto(R, self.R_start @ pin.exp3(self.rotvec * frac))
+        axis_base = self.R_start @ self.rotvec
+        np.multiply(axis_base, dfrac, out=w)
+        np.multiply(axis_base, ddfrac, out=dw)
+
+
+class WipingBehaviour:
+    """The wiping state machine on top of a controller; implements the TorqueController API.
+
+    Args:
+        controller: The QP :class:`~qpwipe.controller.Controller` or the impedance baseline.
+        board: The board's surface.
+        config: Task parameters.
+
+    Attributes:
+        phase: Current :class:`Phase`.
+        phase_starts: Time [s] each phase began, by phase name.
+        fault_reason: Why the task faulted (None while it has not).
+        contact_lost_cycles: Cycles of WIPE (after the force ramp) with the force below
+            ``contact_lost_threshold_n``.
+        contact_losses: Number of separate contact losses during WIPE.
+        events: Human-readable events with their times, for the run's log.
+    """
+
+    def __init__(
+        self,
+        controller: Controller | ImpedanceController,
+        board: Board | None = None,
+        config: WipingConfig | None = None,
+    ) -> None:
+        self.controller = controller
+        self.sink = make_sink(controller)
+        self.command = controller.command
+        self.board = board if board is not None else Board()
+        self.config = config if config is not None else WipingConfig()
+        cfg = self.config
+        robot = controller.robot
+        self.limits = robot.limits
+        home = robot.tool_pose(robot.q_home)
+        self.home_position = home.translation.copy()
+        self.home_rotation = home.rotation.copy()
+        n = self.board.normal
+        self.normal = n
+        self.board_R = self.board.R
+        self.wipe_rotation = _wipe_orientation(self.home_rotation, n)
+        centre = self.board.project(np.asarray(cfg.circle_center, dtype=float))
+        self.circle = CircularPath(centre, cfg.radius_m, normal=n)
+        self.wipe_profile = TrapezoidalProfile(
+            0.0, self.circle.length * cfg.laps, cfg.wipe_duration_s
+        )
+        self.touch_point = self.circle.position(0.0)
+        self.hover_point = self.touch_point + cfg.hover_height_m * n
+        self.phase = Phase.APPROACH
+        self.phase_starts: dict[str, float] = {}
+        self.fault_reason: str | None = None
+        self.contact_lost_cycles = 0
+        self.contact_losses = 0
+        self.events: list[tuple[float, str]] = []
+        self.desired_force_n = 0.0
+        self.measured_force_n = 0.0
+        self.done = False
+        self._p = np.zeros(3)
+        self._v = np.zeros(3)
+        self._a = np.zeros(3)
+        self._R = np.eye(3)
+        self._w = np.zeros(3)
+        self._dw = np.zeros(3)
+        self._segment: _PoseSegment | None = None
+        self._wipe_path: PathTrajectory | None = None
+        self._t0 = 0.0
+        self._contact_time = 0.0
+        self._contact_force = 0.0
+        self._hold_point = np.zeros(3)
+        self._started = False
+        self._lost = False
+        self._unload_start = 0.0
+
+    # ---------------------------------------------------------------- helpers
+    @property
+    def reference_position(self) -> NDArray[np.float64]:
+        """The tool position reference of this cycle [m], base frame."""
+        return self._p
+
+    def _enter(self, phase: Phase, t: float) -> None:
+        self.phase = phase
+        self.phase_starts.setdefault(phase.name, t)
+        self.events.append((t, f"enter {phase.name}"))
+        self._t0 = t
+
+    def _fault(self, t: float, reason: str) -> None:
+        if self.phase is not Phase.FAULT:
+            self.fault_reason = reason
+            self._enter(Phase.FAULT, t)
+            self.events.append((t, f"fault: {reason}"))
+
+    def _pressing_force(self, state: RobotState) -> float:
+        f, n = state.f_ext, self.normal
+        return -float(n[0] * f[0] + n[1] * f[1] + n[2] * f[2])
+
+    def _check_limits(self, state: RobotState) -> str | None:
+        lim = self.limits
+        if np.any(state.q > lim.q_max) or np.any(state.q < lim.q_min):
+            j = int(np.argmax(np.maximum(state.q - lim.q_max, lim.q_min - state.q)))
+            return f"joint {j + 1} position {state.q[j]:.4f} rad beyond its limit"
+        if np.any(np.abs(state.dq) > lim.dq_max):
+            j = int(np.argmax(np.abs(state.dq) - lim.dq_max))
+            return f"joint {j + 1} velocity {state.dq[j]:.4f} rad/s beyond its limit"
+        return None
+
+    # ---------------------------------------------------------------- the cycle
+    def step(self, state: RobotState) -> NDArray[np.float64]:
+        """Advance the state machine, set references, and compute this cycle's torque [N m]."""
+        t = state.t
+        if not self._started:
+            self._started = True
+            self._enter(Phase.APPROACH, t)
+            self.controller.terms.update(state.q, state.dq)
+            start = self.controller.terms.position.copy()
+            start_R = self.controller.terms.rotation.copy()
+            cfg = self.config
+            self._segment = _PoseSegment(
+                start, self.hover_point, start_R, self.wipe_rotation,
+                cfg.approach_velocity_m_s, cfg.approach_acceleration_m_s2, t,
+            )
+        self.measured_force_n = self._pressing_force(state)
+        if self.phase is not Phase.FAULT:
+            breach = self._check_limits(state)
+            if breach is not None:
+                self._fault(t, "limit breach: " + breach)
+        if self.phase is Phase.FAULT:
+            return self.sink.hold(state)
+        self._update_phase(state, t)
+        if self.phase is Phase.FAULT:
+            return self.sink.hold(state)
+        self.sink.track(self._p, self._v, self._a, self._R, self._w, self._dw)
+        try:
+            tau = self.sink.step(state)
+        except InvalidStateError as exc:
+            self._fault(t, f"state rejected: {exc}")
+            raise
+        if self.sink.solver_failed():
+            diag = getattr(self.controller, "diagnostics", None)
+            status = diag.status.value if diag is not None else "?"
+            self._fault(t, f"solver failure ({status})")
+        return tau
+
+    def hold(self, state: RobotState) -> NDArray[np.float64]:
+        """Safe hold torque (gravity plus damping, rate limited), as the controller computes."""
+        return self.sink.hold(state)
+
+    def _update_phase(self, state: RobotState, t: float) -> None:
+        cfg = self.config
+        seg = self._segment
+        if self.phase is Phase.APPROACH:
+            assert seg is not None
+            seg.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
+            if t >= seg.t_end:
+                self._enter(Phase.DESCEND, t)
+                depth = cfg.hover_height_m + cfg.descend_depth_m
+                self._segment = _PoseSegment(
+                    self.hover_point, self.hover_point - depth * self.normal,
+                    self.wipe_rotation, self.wipe_rotation,
+                    cfg.descend_speed_m_s, 0.2, t,
+                )
+            return
+        if self.phase is Phase.DESCEND:
+            assert seg is not None
+            if self.measured_force_n > cfg.contact_threshold_n:
+                self._contact_time = t
+                self._contact_force = self.measured_force_n
+                self.events.append((t, f"contact at {self.measured_force_n:.2f} N"))
+                self._enter(Phase.WIPE, t)
+                self._wipe_path = PathTrajectory(
+                    self.circle, self.wipe_profile, t + cfg.force_ramp_s
+                )
+                self._wipe_reference(t)
+                return
+            seg.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
+            if t >= seg.t_end:
+                self._fault(t, "no contact: descended past the board without reaching "
+                               f"{cfg.contact_threshold_n} N")
+            return
+        if self.phase is Phase.WIPE:
+            self._wipe_reference(t)
+            assert self._wipe_path is not None
+            ramped = t >= self._contact_time + cfg.force_ramp_s
+            if ramped and self.measured_force_n < cfg.contact_lost_threshold_n:
+                self.contact_lost_cycles += 1
+                if not self._lost:
+                    self.contact_losses += 1
+                    if self.contact_losses <= _MAX_LOSS_EVENTS:
+                        self.events.append((t, f"contact lost ({self.measured_force_n:.2f} N)"))
+                    self._lost = True
+            elif self._lost:
+                if self.contact_losses <= _MAX_LOSS_EVENTS:
+                    self.events.append((t, "contact regained"))
+                self._lost = False
+            if t >= self._wipe_path.t_end:
+                self._enter(Phase.RETRACT, t)
+                self._unload_start = t
+                np.copyto(self._hold_point, self._p)
+            return
+        if self.phase is Phase.RETRACT:
+            unload_end = self._unload_start + cfg.force_ramp_s
+            if t < unload_end:
+                frac = (t - self._unload_start) / cfg.force_ramp_s
+                force = cfg.wipe_force_n + frac * (cfg.release_threshold_n - cfg.wipe_force_n)
+                self.desired_force_n = force
+                self.sink.press(self.board_R, force)
+                self._hold(self._hold_point, self.wipe_rotation)
+                return
+            if self._segment is None or self._segment.t_start < unload_end:
+                self.sink.release()
+                self.desired_force_n = 0.0
+                start = self._hold_point.copy()
+                self._segment = _PoseSegment(
+                    start, start + cfg.retract_distance_m * self.normal,
+                    self.wipe_rotation, self.wipe_rotation, cfg.retract_speed_m_s, 0.2, t,
+                )
+            seg = self._segment
+            seg.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
+            if t >= seg.t_end and self.measured_force_n < cfg.release_threshold_n:
+                self._enter(Phase.RETURN, t)
+                self._segment = _PoseSegment(
+                    seg.point, self.home_position, self.wipe_rotation, self.home_rotation,
+                    cfg.approach_velocity_m_s, cfg.approach_acceleration_m_s2, t,
+                )
+            return
+        if self.phase is Phase.RETURN:
+            assert seg is not None
+            seg.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
+            if t >= seg.t_end:
+                self._enter(Phase.DONE, t)
+            return
+        if self.phase is Phase.DONE:
+            self._hold(self.home_position, self.home_rotation)
+            if t >= self._t0 + cfg.done_hold_s:
+                self.done = True
+
+    def _hold(self, point: NDArray[np.float64], R: NDArray[np.float64]) -> None:
+        np.copyto(self._p, point)
+        self._v[:] = 0.0
+        self._a[:] = 0.0
+        np.copyto(self._R, R)
+        self._w[:] = 0.0
+        self._dw[:] = 0.0
+
+    def _wipe_reference(self, t: float) -> None:
+        cfg = self.config
+        assert self._wipe_path is not None
+        ramp = min(max((t - self._contact_time) / cfg.force_ramp_s, 0.0), 1.0)
+        # Smooth ramp (cubic) from the contact force to the wiping force.
+        smooth = ramp * ramp * (3.0 - 2.0 * ramp)
+        force = self._contact_force + smooth * (cfg.wipe_force_n - self._contact_force)
+        self.desired_force_n = force
+        self.sink.press(self.board_R, force)
+        if t < self._wipe_path.t_start:
+            # Settle on the touch point while the force ramps up.
+            self._hold(self.touch_point, self.wipe_rotation)
+        else:
+            self._wipe_path.sample_into(t, self._p, self._v, self._a)
+            np.copyto(self._R, self.wipe_rotation)
+            self._w[:] = 0.0
+            self._dw[:] = 0.0
+
+    @property
+    def expected_duration_s(self) -> float:
+        """A generous upper bound on the task's duration [s] (for log preallocation)."""
+        cfg = self.config
+        approach = float(np.linalg.norm(self.hover_point - self.home_position))
+        travel = 2.0 * (approach / cfg.approach_velocity_m_s
+                        + cfg.approach_velocity_m_s / cfg.approach_acceleration_m_s2)
+        descend = (cfg.hover_height_m + cfg.descend_depth_m) / cfg.descend_speed_m_s + 1.0
+        retract = cfg.retract_distance_m / cfg.retract_speed_m_s + 1.0
+        return (travel + descend + 2 * cfg.force_ramp_s + cfg.wipe_duration_s + retract
+                + cfg.done_hold_s + 2.0)
