@@ -57,45 +57,54 @@ class JointAccelerationBounds:
         self.q_max = limits.q_max - position_margin_rad
         self.dq_max = limits.dq_max * (1.0 - velocity_margin)
         self.a_brake = limits.ddq_max * braking_fraction
+        # Both sides at once: index 0..6 the upper side, 7..13 the lower side mirrored
+        # (distance to q_min, velocity toward q_min), so each step is one numpy operation.
+        self._limit = np.concatenate([self.q_max, -self.q_min])
+        self._dq_max2 = np.concatenate([self.dq_max, self.dq_max])
+        self._two_a = 2.0 * np.concatenate([self.a_brake, self.a_brake])
+        self._sign = np.concatenate([np.ones(7), -np.ones(7)])
+        self._v = np.zeros(14)
+        self._d = np.zeros(14)
+        self._b = np.zeros(14)
+        self._t = np.zeros(14)
         self.lower = np.zeros(7)
         self.upper = np.zeros(7)
-        self._tmp = np.zeros(7)
-        self._tmp2 = np.zeros(7)
 
     def update(
         self, q: NDArray[np.float64], dq: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Compute and return ``(lower, upper)`` [rad/s^2] at ``q`` [rad], ``dq`` [rad/s]."""
         dt = self.dt
-        t, t2, lo, up = self._tmp, self._tmp2, self.lower, self.upper
-        q_next = q + dq * dt
-        # upper side
-        np.subtract(self.dq_max, dq, out=up)
-        up /= dt
-        np.subtract(self.q_max, q_next, out=t)
-        np.multiply(t, 2.0 / (dt * dt), out=t2)
-        np.minimum(up, t2, out=up)
-        np.maximum(t, 0.0, out=t)
-        t *= 2.0 * self.a_brake
+        v, d, b, t = self._v, self._d, self._b, self._t
+        # v: velocity toward each limit; d: distance to it after this step at constant velocity
+        v[:7] = dq
+        v[7:] = dq
+        v *= self._sign
+        d[:7] = q
+        d[7:] = q
+        d *= self._sign
+        np.multiply(v, dt, out=t)
+        d += t
+        np.subtract(self._limit, d, out=d)
+        # Bounds on the velocity after this step, v + a dt, toward each limit:
+        # velocity limit: v + a dt <= dq_max
+        np.copyto(b, self._dq_max2)
+        # position after one step: a dt^2 / 2 <= d, i.e. v + a dt <= v + 2 d / dt
+        np.multiply(d, 2.0 / dt, out=t)
+        t += v
+        np.minimum(b, t, out=b)
+        # viability: v + a dt <= sqrt(2 a_brake max(d, 0))
+        np.maximum(d, 0.0, out=t)
+        t *= self._two_a
         np.sqrt(t, out=t)
-        t -= dq
-        t /= dt
-        np.minimum(up, t, out=up)
-        # lower side
-        np.add(self.dq_max, dq, out=lo)
-        lo /= -dt
-        np.subtract(q_next, self.q_min, out=t)
-        np.multiply(t, -2.0 / (dt * dt), out=t2)
-        np.maximum(lo, t2, out=lo)
-        np.maximum(t, 0.0, out=t)
-        t *= 2.0 * self.a_brake
-        np.sqrt(t, out=t)
-        np.negative(t, out=t)
-        t -= dq
-        t /= dt
-        np.maximum(lo, t, out=lo)
-        np.minimum(lo, up, out=lo)
-        return lo, up
+        np.minimum(b, t, out=b)
+        b -= v
+        b /= dt
+        np.copyto(self.upper, b[:7])
+        np.negative(b[7:], out=self.lower)
+        # A state beyond a bound: keep the upper bound, lower the lower one to it (brake).
+        np.minimum(self.lower, self.upper, out=self.lower)
+        return self.lower, self.upper
 
 
 class TorqueBounds:

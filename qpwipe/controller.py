@@ -239,7 +239,23 @@ class Controller:
         )
         self._q_lo = limits.q_min - cfg.state_limit_tolerance_rad
         self._q_hi = limits.q_max + cfg.state_limit_tolerance_rad
-        self._JT = np.zeros((N_DDQ, 6))
+        self._q_mid = 0.5 * (self._q_lo + self._q_hi)
+        self._q_half = 0.5 * (self._q_hi - self._q_lo)
+        self._check_tmp = np.zeros(N_DDQ)
+        # Fused assembly buffers: rows 0-5 tracking (weighted), row 6 the normal motion.
+        self._A7 = np.zeros((N_DDQ, N_DDQ))
+        self._b7 = np.zeros(N_DDQ)
+        self._r7 = np.zeros(N_DDQ)
+        self._g7 = np.zeros(N_DDQ)
+        self._AtA = np.zeros((N_DDQ, N_DDQ))
+        self._nJ = np.zeros(N_DDQ)
+        self._tmp7 = np.zeros(N_DDQ)
+        self._tmp6 = np.zeros(6)
+        self._bound_tmp = np.zeros(N_DDQ)
+        self._h_const = np.zeros((N_VARIABLES, N_VARIABLES))
+        self._h_const_key: tuple[float, float, float] | None = None
+        self._diag_ddq = np.arange(N_DDQ)
+        self._extra_tasks: list[Task] = []
 
     # ----------------------------------------------------------------- configuration
     def task(self, name: str) -> Task:
@@ -324,7 +340,10 @@ class Controller:
                     raise InvalidStateError(name, f"must be finite, got {value.tolist()}")
         if not math.isfinite(state.t):
             raise InvalidStateError("t", f"must be finite, got {state.t}")
-        if np.any(q < self._q_lo) or np.any(q > self._q_hi):
+        t = self._check_tmp
+        np.subtract(q, self._q_mid, out=t)
+        np.abs(t, out=t)
+        if (t > self._q_half).any():
             bad = int(np.argmax(np.maximum(self._q_lo - q, q - self._q_hi)))
             raise InvalidStateError(
                 "q",
@@ -364,7 +383,8 @@ class Controller:
             np.dot(self.problem.C, x, out=tau)
             tau += self._d
             # The solver meets the bounds to its tolerance; clipping makes them exact.
-            np.clip(tau, self.torque_bounds.lower, self.torque_bounds.upper, out=tau)
+            np.minimum(tau, self.torque_bounds.upper, out=tau)
+            np.maximum(tau, self.torque_bounds.lower, out=tau)
             self.command.set_total(tau, terms.g)
             self.command.safe = False
             np.copyto(self.tau_d_prev, self.command.tau_without_gravity)
@@ -391,38 +411,101 @@ class Controller:
         self._safe_torque(state)
         return self.command.tau_total
 
-    # ----------------------------------------------------------------- internals
-    def _build(self, state: RobotState) -> None:
-        terms, problem, dt = self.terms, self.problem, self.dt
+    def add_task(self, task: Task) -> None:
+        """Add a task of your own (any :class:`~qpwipe.tasks.Task`); it is assembled through the
+        generic ``compute_qp_objective`` path after the built-in tasks."""
+        if task.name in self.tasks:
+            raise QpwipeValueError(f"a task named {task.name!r} already exists")
+        self.tasks[task.name] = task
+        self._extra_tasks.append(task)
+
+    def build_problem_generic(self, state: RobotState) -> QPProblem:
+        """Assemble this cycle's QP through every task's generic ``compute_qp_objective`` into
+        a new :class:`QPProblem` (a reference for tests; ``step`` uses the fused assembly).
+        Advances stateful tasks (integrators) like ``step`` does."""
+        self.check_state(state)
+        self.terms.update(state.q, state.dq)
+        problem = QPProblem(N_VARIABLES, N_DDQ)
         problem.clear_cost()
         for task in self.tasks.values():
             if task.weight > 0.0:
+                A, b = task.compute_qp_objective(self.terms, state, self.dt)
+                problem.add_least_squares(A, b, task.weight)
+        self._fill_constraints(state, problem)
+        return problem
+
+    # ----------------------------------------------------------------- internals
+    def _build(self, state: RobotState) -> None:
+        """The fused assembly of the built-in tasks (same H, g as the generic path)."""
+        terms, problem, dt = self.terms, self.problem, self.dt
+        tracking, force, posture = self.tracking, self.force, self.posture
+        A7, b7 = self._A7, self._b7
+        w_t, w_f = tracking.weight, force.weight
+        tracking.fill_rows(terms, dt, A7[:6], b7[:6])
+        f_ref = force.update_reference(terms, state, dt)
+        if force.active:
+            target = force.fill_normal_row(terms, self._nJ)
+            scale = math.sqrt(force.normal_weight)
+            np.multiply(self._nJ, scale, out=A7[6])
+            b7[6] = scale * target
+        else:
+            np.dot(force.normal, terms.J[:3], out=self._nJ)
+            A7[6] = 0.0
+            b7[6] = 0.0
+        if w_t != 1.0:
+            root = math.sqrt(w_t)
+            A7[:6] *= root
+            b7[:6] *= root
+        w_p, w_r = posture.weight, self.regularization.weight
+        key = (w_p, w_r, w_f if force.active else 0.0)
+        if key != self._h_const_key:
+            self._h_const[:] = 0.0
+            self._h_const[self._diag_ddq, self._diag_ddq] = w_p + w_r
+            self._h_const[FORCE_INDEX, FORCE_INDEX] = w_r + key[2]
+            self._h_const_key = key
+        H, g = problem.H, problem.g
+        np.copyto(H, self._h_const)
+        np.dot(A7.T, A7, out=self._AtA)
+        H[:N_DDQ, :N_DDQ] += self._AtA
+        g7 = self._g7
+        np.dot(A7.T, b7, out=g7)
+        if w_p > 0.0:
+            b_post = posture.fill_target(state)
+            np.multiply(b_post, w_p, out=self._tmp7)
+            g7 += self._tmp7
+        np.negative(g7, out=g[:N_DDQ])
+        g[FORCE_INDEX] = -key[2] * f_ref
+        for task in self._extra_tasks:
+            if task.weight > 0.0:
                 A, b = task.compute_qp_objective(terms, state, dt)
                 problem.add_least_squares(A, b, task.weight)
+        self._fill_constraints(state, problem)
+
+    def _fill_constraints(self, state: RobotState, problem: QPProblem) -> None:
+        terms = self.terms
         lo, up = self.acceleration_bounds.update(state.q, state.dq)
         problem.lb[:N_DDQ] = lo
         problem.ub[:N_DDQ] = up
         problem.lb[FORCE_INDEX] = 0.0
         problem.ub[FORCE_INDEX] = self.force.max_force_n if self.force.active else 0.0
-        # Torque rows: tau = M ddq - J_lin^T n f_n + d, d = h + J^T w_comp.
-        np.copyto(problem.C[:, :N_DDQ], terms.M)
-        JT = self._JT
-        np.copyto(JT, terms.J.T)
-        problem.C[:, FORCE_INDEX] = -(JT[:, :3] @ self.force.normal)
+        # Torque rows: tau = M ddq - J_lin^T n f_n + d, d = h + J_lin^T f_fric.
+        C = problem.C
+        C[:, :N_DDQ] = terms.M
+        np.dot(self.force.normal, terms.J[:3], out=self._nJ)
+        np.negative(self._nJ, out=C[:, FORCE_INDEX])
         d = self._d
         np.copyto(d, terms.h)
         w = self._filtered_wrench(state.f_ext)
-        if self.force.active and self._friction_gain > 0.0:
-            self._friction_feedforward(w)
-            d += JT[:, :3] @ self._friction_force
-        else:
-            self._friction_force[:] = 0.0
+        if self.force.active and self._friction_gain > 0.0 and self._friction_feedforward(w):
+            np.dot(self._friction_force, terms.J[:3], out=self._tmp7)
+            d += self._tmp7
         tau_lo, tau_up = self.torque_bounds.update(terms.g, self.tau_d_prev)
         np.subtract(tau_lo, d, out=problem.l)
         np.subtract(tau_up, d, out=problem.u)
 
-    def _friction_feedforward(self, w: NDArray[np.float64]) -> None:
-        """Measured sliding friction along the reference's sliding direction [N], base frame.
+    def _friction_feedforward(self, w: NDArray[np.float64]) -> bool:
+        """Measured sliding friction along the reference's sliding direction [N], base frame,
+        into ``_friction_force``; returns False (and zeros) when nothing is fed forward.
 
         Only the component along the reference velocity's in-plane direction is fed forward,
         only while the reference slides, and at most ``friction_max_coefficient`` times the
@@ -432,20 +515,23 @@ class Controller:
         """
         n = self.force.normal
         v = self.tracking.v_ref
-        v_n = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
-        direction = self._slide_direction
-        np.copyto(direction, v)
-        direction -= v_n * n
-        speed = math.sqrt(direction[0] ** 2 + direction[1] ** 2 + direction[2] ** 2)
+        n0, n1, n2 = float(n[0]), float(n[1]), float(n[2])
+        v0, v1, v2 = float(v[0]), float(v[1]), float(v[2])
+        v_n = n0 * v0 + n1 * v1 + n2 * v2
+        u0, u1, u2 = v0 - v_n * n0, v1 - v_n * n1, v2 - v_n * n2
+        speed = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
         if speed < self.config.sliding_speed_m_s:
             self._friction_force[:] = 0.0
-            return
-        direction /= speed
-        along = direction[0] * w[0] + direction[1] * w[1] + direction[2] * w[2]
-        pressing = -(n[0] * w[0] + n[1] * w[1] + n[2] * w[2])
+            return False
+        u0, u1, u2 = u0 / speed, u1 / speed, u2 / speed
+        w0, w1, w2 = float(w[0]), float(w[1]), float(w[2])
+        along = u0 * w0 + u1 * w1 + u2 * w2
+        pressing = -(n0 * w0 + n1 * w1 + n2 * w2)
         limit = self.config.friction_max_coefficient * max(pressing, 0.0)
         magnitude = self._friction_gain * min(max(along, 0.0), limit)
-        np.multiply(direction, magnitude, out=self._friction_force)
+        f = self._friction_force
+        f[0], f[1], f[2] = magnitude * u0, magnitude * u1, magnitude * u2
+        return magnitude > 0.0
 
     def _filtered_wrench(self, f_ext: NDArray[np.float64]) -> NDArray[np.float64]:
         w = self._wrench
@@ -453,7 +539,9 @@ class Controller:
             np.copyto(w, f_ext)
             self._wrench_filtered = True
         else:
-            w += self._filter_alpha * (f_ext - w)
+            np.subtract(f_ext, w, out=self._tmp6)
+            self._tmp6 *= self._filter_alpha
+            w += self._tmp6
         return w
 
     def _safe_torque(self, state: RobotState) -> None:
@@ -470,17 +558,41 @@ class Controller:
 
     def _fill_diagnostics(self, x: NDArray[np.float64]) -> None:
         diag = self.diagnostics
-        for name, task in self.tasks.items():
-            diag.task_residuals[name] = task.residual(x) if task.weight > 0.0 else 0.0
         np.copyto(diag.tracking_error, self.tracking._error)
-        diag.force_error_n = self.force._error[0] if self.force.active else 0.0
+        diag.force_error_n = float(self.force._error[0]) if self.force.active else 0.0
+        # residuals ||A x - b|| of each task (task weight not applied)
+        r = self._r7
+        np.dot(self._A7, x[:N_DDQ], out=r)
+        r -= self._b7
+        res = diag.task_residuals
+        w_t = self.tracking.weight
+        res["tracking"] = math.sqrt(float(np.dot(r[:6], r[:6])) / w_t) if w_t > 0.0 else 0.0
+        res["force"] = (math.hypot(float(x[FORCE_INDEX]) - self.force.reference_force_n,
+                                   float(r[6]) / math.sqrt(self.force.weight))
+                        if self.force.active and self.force.weight > 0.0 else 0.0)
+        np.subtract(x[:N_DDQ], self.posture.b, out=self._tmp7)
+        res["posture"] = math.sqrt(float(np.dot(self._tmp7, self._tmp7)))
+        res["regularization"] = math.sqrt(float(np.dot(x, x)))
+        for task in self._extra_tasks:
+            res[task.name] = task.residual(x)
         tol = 1e-6
         tau = self.command.tau_total
-        np.greater_equal(tau, self.torque_bounds.upper - tol, out=diag.torque_upper_active)
-        np.less_equal(tau, self.torque_bounds.lower + tol, out=diag.torque_lower_active)
-        ddq = x[:N_DDQ]
-        np.greater_equal(ddq, self.problem.ub[:N_DDQ] - tol, out=diag.acceleration_upper_active)
-        np.less_equal(ddq, self.problem.lb[:N_DDQ] + tol, out=diag.acceleration_lower_active)
+        np.greater_equal(tau, self._upper_tol(self.torque_bounds.upper, tol),
+                         out=diag.torque_upper_active)
+        np.less_equal(tau, self._lower_tol(self.torque_bounds.lower, tol),
+                      out=diag.torque_lower_active)
+        np.greater_equal(x[:N_DDQ], self._upper_tol(self.problem.ub[:N_DDQ], tol),
+                         out=diag.acceleration_upper_active)
+        np.less_equal(x[:N_DDQ], self._lower_tol(self.problem.lb[:N_DDQ], tol),
+                      out=diag.acceleration_lower_active)
+
+    def _upper_tol(self, bound: NDArray[np.float64], tol: float) -> NDArray[np.float64]:
+        np.subtract(bound, tol, out=self._bound_tmp)
+        return self._bound_tmp
+
+    def _lower_tol(self, bound: NDArray[np.float64], tol: float) -> NDArray[np.float64]:
+        np.add(bound, tol, out=self._bound_tmp)
+        return self._bound_tmp
 
 
 def _shape(value: object) -> object:

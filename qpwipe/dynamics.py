@@ -32,7 +32,7 @@ class DynamicsTerms:
         self._tool = robot.tool_frame_id
         n = robot.nv
         self._zero = np.zeros(n)
-        self._lower = np.tril_indices(n, -1)
+        self._lower_mask = np.tril(np.ones((n, n), dtype=bool), -1)
         self.M = np.zeros((n, n))
         self.h = np.zeros(n)
         self.g = np.zeros(n)
@@ -45,14 +45,15 @@ class DynamicsTerms:
     def update(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> None:
         """Recompute every term at joint positions ``q`` [rad] and velocities ``dq`` [rad/s]."""
         model, data, tool = self._model, self._data, self._tool
-        # The dynamics calls first: they overwrite the kinematic quantities in ``data``.
-        np.copyto(self.M, pin.crba(model, data, q))
-        self.M[self._lower] = self.M.T[self._lower]
-        np.copyto(self.h, pin.nonLinearEffects(model, data, q, dq))
-        np.copyto(self.g, pin.computeGeneralizedGravity(model, data, q))
-        pin.forwardKinematics(model, data, q, dq, self._zero)
-        pin.computeJointJacobians(model, data)
-        pin.updateFramePlacements(model, data)
+        # One pass: M (upper triangle), nle, g, joint Jacobians, kinematics at (q, dq) with zero
+        # acceleration (so the frame acceleration below is the drift dJ dq).
+        pin.computeAllTerms(model, data, q, dq)
+        pin.updateFramePlacement(model, data, tool)
+        upper = data.M
+        np.copyto(self.M, upper)
+        np.copyto(self.M, upper.T, where=self._lower_mask)
+        np.copyto(self.h, data.nle)
+        np.copyto(self.g, data.g)
         frame = pin.LOCAL_WORLD_ALIGNED
         np.copyto(self.J, pin.getFrameJacobian(model, data, tool, frame))
         np.copyto(self.drift, pin.getFrameClassicalAcceleration(model, data, tool, frame).vector)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import enum
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import proxsuite
@@ -260,7 +260,7 @@ class QpsolversSolver:
 
 
 def solve_with_qpsolvers(
-    problem: QPProblem, solver: str = "proxqp", **solver_options: float
+    problem: QPProblem, solver: str = "proxqp", **solver_options: Any
 ) -> NDArray[np.float64]:
     """Solve ``problem`` with ``qpsolvers`` and the named solver; return x.
 

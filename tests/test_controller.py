@@ -257,6 +257,57 @@ def test_torque_convention_of_the_command(robot) -> None:
     ctrl.tracking.set_reference(robot.tool_pose(q).translation + np.array([0.01, 0, 0]))
     ctrl.step(RobotState.from_values(q))
     cmd = ctrl.command
-    np.testing.assert_allclose(cmd.gravity, robot.gravity(q))
+    np.testing.assert_allclose(cmd.gravity, robot.gravity(q), atol=1e-12)
     np.testing.assert_allclose(cmd.tau_total - cmd.gravity, cmd.tau_without_gravity)
     assert not cmd.safe
+
+
+def test_fused_assembly_equals_the_generic_task_path(robot) -> None:
+    """step's fused QP assembly builds exactly the H, g, C, l, u, lb, ub of the tasks' generic
+    ``compute_qp_objective`` path, in and out of contact, with non-unit weights."""
+    rng = np.random.default_rng(8)
+    for i in range(30):
+        q = random_configuration(robot, rng, margin=0.1)
+        state = RobotState.from_values(q, rng.uniform(-1, 1, 7), rng.normal(size=6) * 4)
+        pose = robot.tool_pose(q)
+        a, b = Controller(robot), Controller(robot)
+        for ctrl in (a, b):
+            ctrl.set_task_weight("tracking", 2.5)
+            ctrl.set_task_weight("posture", 0.01)
+            ctrl.set_task_weight("force", 0.7)
+            ctrl.tracking.set_reference(pose.translation + 0.01, rng.normal(size=3) * 0 + 0.1,
+                                        rotation=pose.rotation)
+            if i % 2:
+                ctrl.enter_contact(pin.exp3(np.array([0.1, -0.2, 0.3])), 8.0)
+        generic = b.build_problem_generic(state)
+        a.check_state(state)
+        a.terms.update(state.q, state.dq)
+        a._build(state)
+        fused = a.problem
+        for name in ("H", "g", "C", "l", "u", "lb", "ub"):
+            np.testing.assert_allclose(getattr(fused, name), getattr(generic, name),
+                                       rtol=1e-10, atol=1e-9, err_msg=name)
+
+
+def test_vectorised_bounds_match_a_scalar_reference() -> None:
+    from qpwipe.constraints import JointAccelerationBounds
+    from qpwipe.limits import PANDA_LIMITS as L
+
+    bounds = JointAccelerationBounds(L, DT, position_margin_rad=0.02, velocity_margin=0.05,
+                                     braking_fraction=0.5)
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        q = rng.uniform(L.q_min - 0.01, L.q_max + 0.01)
+        dq = rng.uniform(-1, 1, 7) * L.dq_max
+        lo, up = bounds.update(q, dq)
+        for j in range(7):
+            qmax, qmin = L.q_max[j] - 0.02, L.q_min[j] + 0.02
+            vmax, ab = L.dq_max[j] * 0.95, L.ddq_max[j] * 0.5
+            d_up = qmax - q[j] - dq[j] * DT
+            u = min((vmax - dq[j]) / DT, 2 * d_up / DT**2,
+                    (np.sqrt(2 * ab * max(d_up, 0.0)) - dq[j]) / DT)
+            d_lo = q[j] + dq[j] * DT - qmin
+            lw = max((-vmax - dq[j]) / DT, -2 * d_lo / DT**2,
+                     (-np.sqrt(2 * ab * max(d_lo, 0.0)) - dq[j]) / DT)
+            assert up[j] == pytest.approx(u, rel=1e-9, abs=1e-6)
+            assert lo[j] == pytest.approx(min(lw, u), rel=1e-9, abs=1e-6)

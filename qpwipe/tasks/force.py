@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -66,6 +68,7 @@ class NormalForceTask(Task):
         self.measured_force_n = 0.0
         self.reference_force_n = 0.0
         self._integral = 0.0
+        self._row = np.zeros(N_DDQ)
 
     @property
     def gain_names(self) -> tuple[str, ...]:
@@ -122,38 +125,55 @@ class NormalForceTask(Task):
         self._error[1] = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
         return self._error
 
+    def update_reference(self, terms: DynamicsTerms, state: RobotState, dt: float) -> float:
+        """Advance the PI law one period ``dt`` [s] and return ``f_ref`` [N] (0 if inactive)."""
+        err = self.compute_error(terms, state)
+        if not self.active:
+            self.reference_force_n = 0.0
+            return 0.0
+        e = float(err[0])
+        f_unsat = self.desired_force_n + self.kp_force * e + self._integral
+        saturated_high = f_unsat >= self.max_force_n and e > 0.0
+        saturated_low = f_unsat <= 0.0 and e < 0.0
+        if not (saturated_high or saturated_low):
+            self._integral += self.ki_force * dt * e
+            self._integral = min(max(self._integral, -self.integral_limit_n), self.integral_limit_n)
+        f_ref = self.desired_force_n + self.kp_force * e + self._integral
+        f_ref = min(max(f_ref, 0.0), self.max_force_n)
+        self.reference_force_n = f_ref
+        return f_ref
+
+    def fill_normal_row(self, terms: DynamicsTerms, row: NDArray[np.float64]) -> float:
+        """Write ``n^T J_lin`` into ``row`` (7,) and return the normal row's target
+        ``kd_normal (v_cmd - n^T v) - n^T dJ dq`` [m/s^2] (unweighted). Call after
+        :meth:`update_reference` (it uses this cycle's errors)."""
+        n = self.normal
+        np.dot(n, terms.J[:3], out=row)
+        d = terms.drift
+        drift_n = n[0] * d[0] + n[1] * d[1] + n[2] * d[2]
+        # Admittance: the force error asks for a normal velocity into the board (along -n).
+        v_cmd = -self.admittance_m_s_per_n * float(self._error[0])
+        return self.kd_normal * (v_cmd - float(self._error[1])) - drift_n
+
     def compute_qp_objective(
         self, terms: DynamicsTerms, state: RobotState, dt: float
     ) -> Objective:
-        err = self.compute_error(terms, state)
         A, b = self.A, self.b
+        f_ref = self.update_reference(terms, state, dt)
         if not self.active:
             A[:] = 0.0
             b[:] = 0.0
-            self.reference_force_n = 0.0
             return Objective(A, b)
-        f_unsat = self.desired_force_n + self.kp_force * err[0] + self._integral
-        saturated_high = f_unsat >= self.max_force_n and err[0] > 0.0
-        saturated_low = f_unsat <= 0.0 and err[0] < 0.0
-        if not (saturated_high or saturated_low):
-            self._integral += self.ki_force * dt * err[0]
-            self._integral = min(max(self._integral, -self.integral_limit_n), self.integral_limit_n)
-        f_ref = self.desired_force_n + self.kp_force * err[0] + self._integral
-        f_ref = min(max(f_ref, 0.0), self.max_force_n)
-        self.reference_force_n = f_ref
         A[0, :] = 0.0
         A[0, FORCE_INDEX] = 1.0
         b[0] = f_ref
         # Normal row, scaled so that its weight relative to the force row is normal_weight.
-        scale = np.sqrt(self.normal_weight / self.weight) if self.weight > 0.0 else 0.0
-        n = self.normal
-        A[1, :N_DDQ] = n @ terms.J[:3]
-        A[1, :N_DDQ] *= scale
+        scale = math.sqrt(self.normal_weight / self.weight) if self.weight > 0.0 else 0.0
+        row = self._row
+        target = self.fill_normal_row(terms, row)
+        np.multiply(row, scale, out=A[1, :N_DDQ])
         A[1, FORCE_INDEX] = 0.0
-        drift_n = n[0] * terms.drift[0] + n[1] * terms.drift[1] + n[2] * terms.drift[2]
-        # Admittance: the force error asks for a normal velocity into the board (along -n).
-        v_cmd = -self.admittance_m_s_per_n * err[0]
-        b[1] = scale * (self.kd_normal * (v_cmd - err[1]) - drift_n)
+        b[1] = scale * target
         return Objective(A, b)
 
     def reset(self) -> None:

@@ -36,6 +36,7 @@ class PostureTask(Task):
         self.kp = nonnegative_float("kp", kp)
         self.kd = nonnegative_float("kd", kd)
         self.A[:, :N_DDQ] = np.eye(N_DDQ)
+        self._tmp = np.zeros(N_DDQ)
 
     @property
     def gain_names(self) -> tuple[str, ...]:
@@ -50,10 +51,16 @@ class PostureTask(Task):
         np.subtract(self.q_ref, state.q, out=self._error)
         return self._error
 
+    def fill_target(self, state: RobotState) -> NDArray[np.float64]:
+        """Write and return ``b = kp (q_ref - q) - kd dq`` [rad/s^2] (an array it owns)."""
+        np.subtract(self.q_ref, state.q, out=self._error)
+        np.multiply(self._error, self.kp, out=self.b)
+        np.multiply(state.dq, self.kd, out=self._tmp)
+        self.b -= self._tmp
+        return self.b
+
     def compute_qp_objective(
         self, terms: DynamicsTerms, state: RobotState, dt: float
     ) -> Objective:
-        err = self.compute_error(terms, state)
-        np.multiply(err, self.kp, out=self.b)
-        self.b -= self.kd * state.dq
+        self.fill_target(state)
         return Objective(self.A, self.b)

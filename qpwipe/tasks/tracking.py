@@ -63,18 +63,52 @@ class CartesianTrackingTask(Task):
         self.ki_pos = nonnegative_float("ki_pos", ki_pos)
         self.integral_limit_m_s = nonnegative_float("integral_limit_m_s", integral_limit_m_s)
         self.p_ref = np.zeros(3)
-        self.v_ref = np.zeros(3)
-        self.a_ref = np.zeros(3)
         self.R_ref = np.eye(3)
-        self.w_ref = np.zeros(3)
-        self.dw_ref = np.zeros(3)
+        # Velocity and acceleration references live in 6-vectors [linear; angular] so that the
+        # 1 kHz path handles both halves in one operation; v_ref, w_ref... are views of them.
+        self._vel_ref = np.zeros(6)
+        self._acc_ref = np.zeros(6)
         self.selection_rotation = np.eye(3)
         self.axis_weights = np.ones(6)
         self._integral = np.zeros(3)
         self._a_des = np.zeros(6)
+        self._tmp6 = np.zeros(6)
         self._tmp3 = np.zeros(3)
-        self._sqrt_w = np.ones(6)
+        self._sqrt_w = np.ones((6, 1))
+        self._rows = np.zeros((6, N_DDQ))
+        self._kp6 = np.zeros(6)
+        self._kd6 = np.zeros(6)
+        self._update_gain_vectors()
         self.has_reference = False
+
+    @property
+    def v_ref(self) -> NDArray[np.float64]:
+        """Reference linear velocity [m/s], base frame (a view: write it in place)."""
+        return self._vel_ref[:3]
+
+    @property
+    def w_ref(self) -> NDArray[np.float64]:
+        """Reference angular velocity [rad/s], base frame (a view)."""
+        return self._vel_ref[3:]
+
+    @property
+    def a_ref(self) -> NDArray[np.float64]:
+        """Reference linear acceleration [m/s^2], base frame (a view)."""
+        return self._acc_ref[:3]
+
+    @property
+    def dw_ref(self) -> NDArray[np.float64]:
+        """Reference angular acceleration [rad/s^2], base frame (a view)."""
+        return self._acc_ref[3:]
+
+    def _update_gain_vectors(self) -> None:
+        self._kp6[:3], self._kp6[3:] = self.kp_pos, self.kp_rot
+        self._kd6[:3], self._kd6[3:] = self.kd_pos, self.kd_rot
+        np.sqrt(self.axis_weights, out=self._sqrt_w[:, 0])
+
+    def set_gains(self, **gains: float) -> None:
+        super().set_gains(**gains)
+        self._update_gain_vectors()
 
     @property
     def gain_names(self) -> tuple[str, ...]:
@@ -123,6 +157,7 @@ class CartesianTrackingTask(Task):
         if np.any(w < 0.0):
             raise QpwipeValueError(f"axis_weights must be >= 0, got {w.tolist()}")
         self.axis_weights[:] = w
+        self._update_gain_vectors()
 
     def compute_error(self, terms: DynamicsTerms, state: RobotState) -> NDArray[np.float64]:
         """Position error p_ref - p [m] and orientation error log3(R_ref R^T) [rad], base frame."""
@@ -134,38 +169,52 @@ class CartesianTrackingTask(Task):
         """Position error [m] expressed in the selection frame (x, y in plane, z normal)."""
         return self.selection_rotation.T @ (self.p_ref - terms.position)
 
-    def compute_qp_objective(
-        self, terms: DynamicsTerms, state: RobotState, dt: float
-    ) -> Objective:
-        err = self.compute_error(terms, state)
-        a = self._a_des
-        v = terms.twist
-        # linear: a_ref + kp e + kd (v_ref - v) + integral
-        np.subtract(self.v_ref, v[:3], out=self._tmp3)
-        a[:3] = self.a_ref + self.kp_pos * err[:3] + self.kd_pos * self._tmp3
+    def fill_rows(
+        self,
+        terms: DynamicsTerms,
+        dt: float,
+        A_rows: NDArray[np.float64],
+        b_rows: NDArray[np.float64],
+    ) -> None:
+        """Write the six per-axis-weighted rows over ``ddq`` into ``A_rows`` (6, 7) and
+        ``b_rows`` (6,) (the task weight is not applied). The 1 kHz path: no allocation."""
+        err = self._error
+        np.subtract(self.p_ref, terms.position, out=err[:3])
+        err[3:] = pin.log3(self.R_ref @ terms.rotation.T)
+        a, tmp = self._a_des, self._tmp6
+        # a = a_ref + kp e + kd (v_ref - v) - dJ dq, both halves at once
+        np.subtract(self._vel_ref, terms.twist, out=tmp)
+        tmp *= self._kd6
+        np.multiply(err, self._kp6, out=a)
+        a += tmp
+        a += self._acc_ref
+        a -= terms.drift
         S = self.selection_rotation
         if self.ki_pos > 0.0:
             # Integrate in the selection frame, on the selected axes only, so that an axis
             # handed to the force task does not wind up.
-            self._integral += (self.ki_pos * dt) * (S.T @ err[:3]) * (self.axis_weights[:3] > 0.0)
-            np.clip(
-                self._integral,
-                -self.integral_limit_m_s,
-                self.integral_limit_m_s,
-                out=self._integral,
-            )
-            a[:3] += S @ self._integral
-        a[3:] = self.dw_ref + self.kp_rot * err[3:] + self.kd_rot * (self.w_ref - v[3:])
-        a -= terms.drift
-        np.sqrt(self.axis_weights, out=self._sqrt_w)
-        A = self.A
-        A[:3, :N_DDQ] = S.T @ terms.J[:3]
-        A[3:, :N_DDQ] = terms.J[3:]
-        self.b[:3] = S.T @ a[:3]
-        self.b[3:] = a[3:]
-        A[:, :N_DDQ] *= self._sqrt_w[:, None]
-        self.b *= self._sqrt_w
-        return Objective(A, self.b)
+            t3 = self._tmp3
+            np.dot(S.T, err[:3], out=t3)
+            t3 *= self.ki_pos * dt
+            t3 *= self._sqrt_w[:3, 0] > 0.0
+            self._integral += t3
+            np.clip(self._integral, -self.integral_limit_m_s, self.integral_limit_m_s,
+                    out=self._integral)
+            np.dot(S, self._integral, out=t3)
+            a[:3] += t3
+        np.dot(S.T, terms.J[:3], out=A_rows[:3])
+        A_rows[3:] = terms.J[3:]
+        np.dot(S.T, a[:3], out=b_rows[:3])
+        b_rows[3:] = a[3:]
+        A_rows *= self._sqrt_w
+        b_rows *= self._sqrt_w[:, 0]
+
+    def compute_qp_objective(
+        self, terms: DynamicsTerms, state: RobotState, dt: float
+    ) -> Objective:
+        self.fill_rows(terms, dt, self._rows, self.b)
+        self.A[:, :N_DDQ] = self._rows
+        return Objective(self.A, self.b)
 
     def reset(self) -> None:
         """Clear the position integrator."""
