@@ -82,8 +82,8 @@ class ControllerConfig:
     kp_rot: float = 400.0
     kd_rot: float = 40.0
     ki_pos: float = 6000.0
-    kp_force: float = 0.5
-    ki_force: float = 20.0
+    kp_force: float = 0.2
+    ki_force: float = 30.0
     force_integral_limit_n: float = 20.0
     max_force_n: float = 60.0
     kd_normal: float = 20.0
@@ -94,7 +94,7 @@ class ControllerConfig:
     friction_compensation: float = 1.0
     friction_max_coefficient: float = 1.0
     sliding_speed_m_s: float = 1e-3
-    wrench_filter_hz: float = 0.0
+    wrench_filter_hz: float = 30.0
     safe_damping: float = 5.0
     position_margin_rad: float = 0.02
     velocity_margin: float = 0.05

@@ -1,0 +1,152 @@
+"""The wiping state machine on a Pinocchio plant with a spring board (no simulator artefacts)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpwipe.backends.pinocchio_sim import PinocchioBackend
+from qpwipe.controller import Controller
+from qpwipe.errors import QpwipeValueError
+from qpwipe.impedance import ImpedanceConfig, ImpedanceController
+from qpwipe.wiping import Board, Phase, WipingBehaviour, WipingConfig
+
+BOARD_Z = 0.02
+
+
+def _board_env(stiffness: float = 20_000.0, mu: float = 0.3, z: float = BOARD_Z):
+    def wrench(tool: pin.SE3, twist: np.ndarray) -> np.ndarray:
+        w = np.zeros(6)
+        depth = z - tool.translation[2]
+        if depth > 0.0:
+            normal = max(stiffness * depth - 80.0 * twist[2], 0.0)
+            w[2] = normal
+            w[:2] = -mu * normal * twist[:2] / np.sqrt(twist[:2] @ twist[:2] + 1e-6)
+        return w
+
+    return wrench
+
+
+SHORT = WipingConfig(
+    laps=1,
+    lap_duration_s=2.0,
+    hover_height_m=0.02,
+    descend_speed_m_s=0.02,
+    force_ramp_s=0.3,
+    retract_distance_m=0.03,
+    done_hold_s=0.2,
+    approach_velocity_m_s=0.3,
+    approach_acceleration_m_s2=1.0,
+)
+
+
+def _run(behaviour: WipingBehaviour, plant: PinocchioBackend, max_cycles: int = 20_000):
+    state = plant.read()
+    phases, forces, errors = [], [], []
+    limits = behaviour.limits
+    prev = np.zeros(7)
+    for _ in range(max_cycles):
+        behaviour.step(state)
+        cmd = behaviour.command
+        # hard limits on every cycle
+        assert np.all(np.abs(cmd.tau_total) <= limits.tau_max + 1e-9)
+        assert np.all(np.abs(cmd.tau_without_gravity - prev) <= 1.0 + 1e-9)
+        prev = cmd.tau_without_gravity.copy()
+        plant.write(cmd)
+        state = plant.read()
+        phases.append(int(behaviour.phase))
+        forces.append(behaviour.measured_force_n)
+        if behaviour.phase is Phase.WIPE:
+            e = behaviour.reference_position - behaviour.controller.terms.position
+            errors.append(np.hypot(e[0], e[1]))
+        if behaviour.done or behaviour.phase is Phase.FAULT:
+            break
+    return np.array(phases), np.array(forces), np.array(errors)
+
+
+def test_the_phases_happen_in_order_and_the_circle_is_tracked(robot) -> None:
+    ctrl = Controller(robot)
+    plant = PinocchioBackend(robot, environment=_board_env(), substeps=4)
+    behaviour = WipingBehaviour(ctrl, Board((0.5, 0.0, BOARD_Z)), SHORT)
+    phases, forces, errors = _run(behaviour, plant)
+    assert behaviour.done, behaviour.fault_reason
+    order = [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]]
+    assert order == [
+        Phase.APPROACH,
+        Phase.DESCEND,
+        Phase.WIPE,
+        Phase.RETRACT,
+        Phase.RETURN,
+        Phase.DONE,
+    ]
+    assert list(behaviour.phase_starts) == [Phase(p).name for p in order]
+    wipe = phases == Phase.WIPE
+    ramp_end = np.argmax(wipe) + int(SHORT.force_ramp_s * 1000)
+    steady = forces[ramp_end:][phases[ramp_end:] == Phase.WIPE]
+    assert np.mean(steady) == pytest.approx(SHORT.wipe_force_n, abs=0.3)
+    assert np.std(steady) < 1.0
+    assert np.max(errors) < 3e-3 and np.sqrt(np.mean(errors**2)) < 1e-3
+    assert behaviour.contact_lost_cycles == 0
+    # contact declared at the seed's threshold without a spike
+    contact_force = forces[np.argmax(wipe)]
+    assert SHORT.contact_threshold_n <= contact_force < SHORT.contact_threshold_n + 2.0
+    assert np.max(forces[:ramp_end]) < 15.0
+    # ends at home
+    home = robot.tool_pose(robot.q_home).translation
+    np.testing.assert_allclose(behaviour.controller.terms.position, home, atol=2e-3)
+
+
+def test_no_board_where_expected_faults_and_holds(robot) -> None:
+    ctrl = Controller(robot)
+    plant = PinocchioBackend(robot, environment=_board_env(z=-0.2), substeps=2)
+    behaviour = WipingBehaviour(ctrl, Board((0.5, 0.0, BOARD_Z)), SHORT)
+    phases, _, _ = _run(behaviour, plant)
+    assert behaviour.phase is Phase.FAULT
+    assert "no contact" in (behaviour.fault_reason or "")
+    # the safe hold keeps being computed after the fault
+    state = plant.read()
+    behaviour.step(state)
+    assert behaviour.command.safe
+
+
+def test_limit_breach_faults(robot) -> None:
+    ctrl = Controller(robot)
+    behaviour = WipingBehaviour(ctrl, Board((0.5, 0.0, BOARD_Z)), SHORT)
+    plant = PinocchioBackend(robot)
+    state = plant.read()
+    state.dq[3] = robot.limits.dq_max[3] + 0.1
+    behaviour.step(state)
+    assert behaviour.phase is Phase.FAULT
+    assert "joint 4 velocity" in (behaviour.fault_reason or "")
+    assert behaviour.command.safe
+
+
+def test_impedance_baseline_runs_the_same_behaviour(robot) -> None:
+    imp = ImpedanceController(
+        robot, ImpedanceConfig(translational_stiffness=400.0, rotational_stiffness=30.0)
+    )
+    plant = PinocchioBackend(robot, environment=_board_env(), substeps=4)
+    cfg = WipingConfig(
+        laps=1,
+        lap_duration_s=2.0,
+        hover_height_m=0.02,
+        descend_speed_m_s=0.02,
+        force_ramp_s=0.3,
+        retract_distance_m=0.03,
+        done_hold_s=0.2,
+        descend_depth_m=0.05,
+    )
+    behaviour = WipingBehaviour(imp, Board((0.5, 0.0, BOARD_Z)), cfg)
+    phases, forces, errors = _run(behaviour, plant, max_cycles=40_000)
+    assert Phase.WIPE in set(phases.tolist())
+    assert behaviour.phase in (Phase.DONE, Phase.RETURN, Phase.RETRACT) or behaviour.done
+
+
+def test_bad_task_configuration_raises_naming_the_field() -> None:
+    with pytest.raises(QpwipeValueError, match="radius_m"):
+        WipingConfig(radius_m=0.0)
+    with pytest.raises(QpwipeValueError, match="laps"):
+        WipingConfig(laps=0)
+    with pytest.raises(QpwipeValueError, match="contact_lost_threshold_n"):
+        WipingConfig(contact_lost_threshold_n=20.0, wipe_force_n=10.0)
