@@ -1,7 +1,7 @@
 # Two commands on a fresh machine: `make demo` and `make test`.
 # Each creates .venv when it is missing and installs the project into it once;
 # the stamp file makes a second run skip the install unless pyproject.toml changed.
-PYTHON ?= python3.11
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.qpwipe-installed
@@ -18,7 +18,8 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/qpwipe demo --out $(DEMO_OUT)
+	$(BIN)/qpwipe wipe --out $(DEMO_OUT)
+	@echo "demo output folder: $(DEMO_OUT)"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
@@ -29,6 +30,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/step_latency.py --json runs/bench/step_latency.json
+	$(BIN)/python benchmarks/loop_latency.py --json runs/bench/loop_latency.json
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -26,9 +26,6 @@ from __future__ import annotations
 import argparse
 import gc
 import json
-import os
-import platform
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,6 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpwipe.backends.pinocchio_sim import PinocchioBackend
+from qpwipe.bench import machine_info
 from qpwipe.controller import Controller
 from qpwipe.impedance import ImpedanceConfig, ImpedanceController
 from qpwipe.model import RobotModel
@@ -126,28 +124,6 @@ def percentiles_us(samples_ns: list[int]) -> dict[str, float]:
         "max": float(a.max()),
         "mean": float(a.mean()),
         "n": len(a),
-    }
-
-
-def machine_info() -> dict[str, object]:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import proxsuite
-
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "python": sys.version.split()[0],
-        "platform": platform.platform(),
-        "numpy": np.__version__,
-        "pinocchio": pin.__version__,
-        "proxsuite": proxsuite.__version__,
     }
 
 

@@ -59,6 +59,14 @@ def _stub(argv: list[str]) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``qpwipe`` console script."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "bench":
+        from qpwipe.bench import main as bench_main
+
+        return bench_main(argv[1:])
+    if argv and argv[0] == "study":
+        from qpwipe.study import main as study_main
+
+        return study_main(argv[1:])
     if argv and argv[0] == "stub":
         try:
             return _stub(argv[1:])
@@ -80,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     wipe.add_argument("--laps", type=int, default=None)
     wipe.add_argument("--no-figures", action="store_true")
     sub.add_parser("stub", help="serve the libfranka protocol on loopback (see qpwipe stub -h)")
+    sub.add_parser("bench", help="measure the 1 kHz loop (see qpwipe bench -h)")
+    sub.add_parser("study", help="the seed's stiffness study and sweeps (see qpwipe study -h)")
     args = parser.parse_args(argv)
     try:
         if args.command == "wipe":

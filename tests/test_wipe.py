@@ -1,0 +1,128 @@
+"""The main job end to end in MuJoCo: targets, phase order, limits on every logged cycle,
+bad configuration, interrupted runs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from qpwipe.backends.mujoco import MujocoBackend
+from qpwipe.cli import main as cli_main
+from qpwipe.errors import ConfigError
+from qpwipe.limits import PANDA_LIMITS
+from qpwipe.scenario import load_scenario, scenario_from_dict, scenario_to_toml
+from qpwipe.wipe import TARGETS, check_targets, run_wipe
+from qpwipe.wiping import Phase
+
+SHORT = {"task": {"laps": 1, "lap_duration_s": 4.0, "force_ramp_s": 0.3, "done_hold_s": 0.2,
+                  "descend_speed_m_s": 0.02, "hover_height_m": 0.02}}
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("wipe")
+    result = run_wipe(scenario_from_dict(SHORT), out_dir=out)
+    return result, out
+
+
+def test_shortened_scenario_meets_the_targets(short_run) -> None:
+    result, _ = short_run
+    m = result.metrics
+    assert m["completed"], m["fault_reason"]
+    failed = {k: m[k] for k, ok in check_targets(m).items() if not ok}
+    assert not failed, f"targets missed: {failed} (targets {TARGETS})"
+
+
+def test_phases_in_order_and_limits_on_every_logged_cycle(short_run) -> None:
+    result, out = short_run
+    log = np.load(out / "log.npz")
+    phase = log["phase"]
+    changes = [int(p) for i, p in enumerate(phase) if i == 0 or p != phase[i - 1]]
+    assert changes == [Phase.APPROACH, Phase.DESCEND, Phase.WIPE, Phase.RETRACT, Phase.RETURN,
+                       Phase.DONE]
+    # independent re-check of every hard limit from the saved log
+    L = PANDA_LIMITS
+    assert np.all(log["q"] <= L.q_max) and np.all(log["q"] >= L.q_min)
+    assert np.all(np.abs(log["dq"]) <= L.dq_max)
+    assert np.all(np.abs(log["tau"]) <= L.tau_max + 1e-9)
+    assert np.all(np.abs(log["tau_cmd"]) <= L.tau_max + 1e-9)
+    steps = np.diff(np.vstack([np.zeros((1, 7)), log["tau_cmd"]]), axis=0)
+    assert np.all(np.abs(steps) <= L.dtau_max * 1e-3 + 1e-9)
+    assert np.allclose(np.diff(log["t"]), 1e-3)
+    assert log["coverage"][-1] == pytest.approx(result.metrics["coverage"])
+
+
+def test_outputs_are_written_and_readable(short_run) -> None:
+    _, out = short_run
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("tracking_rms_mm", "tracking_max_mm", "force_rms_error_n", "force_max_n",
+                "contact_lost_ms", "approach_peak_force_n", "coverage", "limit_violations",
+                "solver_failures", "sim_time_s", "wall_time_s", "phases"):
+        assert key in metrics
+    for name in ("tool_xyz.png", "top_view.png", "force.png", "torques.png", "phases.png"):
+        assert (out / name).stat().st_size > 1000
+    assert load_scenario(out / "scenario.toml").task.laps == 1
+    assert not list(out.glob(".*.tmp"))  # no half-written files left
+
+
+class _FailingBackend(MujocoBackend):
+    """A sim that dies after a number of cycles (a lost robot)."""
+
+    def __init__(self, fail_after: int, exc: BaseException) -> None:
+        super().__init__()
+        self._fail_after = fail_after
+        self._exc = exc
+
+    def write(self, command) -> None:  # type: ignore[no-untyped-def]
+        if self.cycles >= self._fail_after:
+            raise self._exc
+        super().write(command)
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("link down"), KeyboardInterrupt()])
+def test_interrupted_run_leaves_readable_output(tmp_path, exc) -> None:
+    backend = _FailingBackend(700, exc)
+    with pytest.raises(type(exc)):
+        run_wipe(scenario_from_dict(SHORT), out_dir=tmp_path, backend=backend, figures=False)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["interrupted"].startswith(type(exc).__name__)
+    log = np.load(tmp_path / "log.npz")
+    assert 600 <= len(log["t"]) <= 701
+    assert not metrics["completed"]
+
+
+@pytest.mark.parametrize(
+    ("data", "key"),
+    [
+        ({"task": {"radius_m": -0.1}}, "task.radius_m"),
+        ({"task": {"wipe_force_n": 500.0}}, "task.wipe_force_n"),
+        ({"task": {"colour": "red"}}, "task.colour"),
+        ({"tasks": {}}, "tasks"),
+        ({"scene": {"board_friction": -1.0}}, "scene.board_friction"),
+        ({"run": {"controller": "pid"}}, "run.controller"),
+        ({"controller": {"kp_pos": "stiff"}}, "controller.kp_pos"),
+        ({"task": {"radius_m": 0.35}}, "task.radius_m"),
+    ],
+)
+def test_bad_configuration_is_rejected_with_the_key_named(data, key) -> None:
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        scenario_from_dict(data)
+
+
+def test_print_config_round_trips(tmp_path, capsys) -> None:
+    assert cli_main(["wipe", "--print-config"]) == 0
+    text = capsys.readouterr().out
+    assert text == scenario_to_toml()
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    assert load_scenario(path) == load_scenario(None)
+
+
+def test_cli_rejects_bad_config_before_anything_moves(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[task]\nlaps = 0\n")
+    assert cli_main(["wipe", "--config", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "task.laps" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
