@@ -30,6 +30,7 @@ from qpwipe._validation import finite_vector, nonnegative_float, positive_float
 from qpwipe.constraints import JointAccelerationBounds, TorqueBounds
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.errors import InvalidStateError, QpwipeValueError, TaskNotFound
+from qpwipe.limits import JointLimits
 from qpwipe.model import RobotModel
 from qpwipe.solver import ProxQPSolver, QPProblem, QPSolver, SolverSettings, SolveStatus
 from qpwipe.state import RobotState, TorqueCommand
@@ -167,6 +168,47 @@ class StepDiagnostics:
     )
 
 
+class StateChecker:
+    """Rejects states a controller must not act on: wrong shapes, NaN/inf, or a joint beyond
+    its position limit by more than ``tolerance_rad`` [rad]. Cheap enough for every cycle."""
+
+    def __init__(self, limits: JointLimits, tolerance_rad: float) -> None:
+        self._limits = limits
+        self.tolerance_rad = nonnegative_float("tolerance_rad", tolerance_rad)
+        self._q_lo = limits.q_min - tolerance_rad
+        self._q_hi = limits.q_max + tolerance_rad
+        self._q_mid = 0.5 * (self._q_lo + self._q_hi)
+        self._q_half = 0.5 * (self._q_hi - self._q_lo)
+        self._tmp = np.zeros(N_DDQ)
+
+    def check(self, state: RobotState) -> None:
+        """Raise :class:`InvalidStateError` naming the field if ``state`` is unusable."""
+        q, dq, f = state.q, state.dq, state.f_ext
+        if not isinstance(q, np.ndarray) or q.shape != (N_DDQ,):
+            raise InvalidStateError("q", f"must be an array of shape (7,), got {_shape(q)}")
+        if not isinstance(dq, np.ndarray) or dq.shape != (N_DDQ,):
+            raise InvalidStateError("dq", f"must be an array of shape (7,), got {_shape(dq)}")
+        if not isinstance(f, np.ndarray) or f.shape != (6,):
+            raise InvalidStateError("f_ext", f"must be an array of shape (6,), got {_shape(f)}")
+        if not math.isfinite(float(q.sum()) + float(dq.sum()) + float(f.sum())):
+            for name, value in (("q", q), ("dq", dq), ("f_ext", f)):
+                if not np.all(np.isfinite(value)):
+                    raise InvalidStateError(name, f"must be finite, got {value.tolist()}")
+        if not math.isfinite(state.t):
+            raise InvalidStateError("t", f"must be finite, got {state.t}")
+        t = self._tmp
+        np.subtract(q, self._q_mid, out=t)
+        np.abs(t, out=t)
+        if (t > self._q_half).any():
+            bad = int(np.argmax(np.maximum(self._q_lo - q, q - self._q_hi)))
+            raise InvalidStateError(
+                "q",
+                f"joint {bad + 1} at {q[bad]:.4f} rad is beyond its limits "
+                f"[{self._limits.q_min[bad]:.4f}, {self._limits.q_max[bad]:.4f}] rad by more "
+                f"than {self.tolerance_rad} rad",
+            )
+
+
 class Controller:
     """QP-based task-space torque controller for a 7-DoF Franka arm.
 
@@ -237,11 +279,7 @@ class Controller:
             if cfg.wrench_filter_hz <= 0.0
             else 1.0 - math.exp(-2.0 * math.pi * cfg.wrench_filter_hz * cfg.dt)
         )
-        self._q_lo = limits.q_min - cfg.state_limit_tolerance_rad
-        self._q_hi = limits.q_max + cfg.state_limit_tolerance_rad
-        self._q_mid = 0.5 * (self._q_lo + self._q_hi)
-        self._q_half = 0.5 * (self._q_hi - self._q_lo)
-        self._check_tmp = np.zeros(N_DDQ)
+        self._state_checker = StateChecker(limits, cfg.state_limit_tolerance_rad)
         # Fused assembly buffers: rows 0-5 tracking (weighted), row 6 the normal motion.
         self._A7 = np.zeros((N_DDQ, N_DDQ))
         self._b7 = np.zeros(N_DDQ)
@@ -327,30 +365,7 @@ class Controller:
     # ----------------------------------------------------------------- the 1 kHz path
     def check_state(self, state: RobotState) -> None:
         """Raise :class:`InvalidStateError` naming the field if ``state`` is unusable."""
-        q, dq, f = state.q, state.dq, state.f_ext
-        if not isinstance(q, np.ndarray) or q.shape != (N_DDQ,):
-            raise InvalidStateError("q", f"must be an array of shape (7,), got {_shape(q)}")
-        if not isinstance(dq, np.ndarray) or dq.shape != (N_DDQ,):
-            raise InvalidStateError("dq", f"must be an array of shape (7,), got {_shape(dq)}")
-        if not isinstance(f, np.ndarray) or f.shape != (6,):
-            raise InvalidStateError("f_ext", f"must be an array of shape (6,), got {_shape(f)}")
-        if not math.isfinite(float(q.sum()) + float(dq.sum()) + float(f.sum())):
-            for name, value in (("q", q), ("dq", dq), ("f_ext", f)):
-                if not np.all(np.isfinite(value)):
-                    raise InvalidStateError(name, f"must be finite, got {value.tolist()}")
-        if not math.isfinite(state.t):
-            raise InvalidStateError("t", f"must be finite, got {state.t}")
-        t = self._check_tmp
-        np.subtract(q, self._q_mid, out=t)
-        np.abs(t, out=t)
-        if (t > self._q_half).any():
-            bad = int(np.argmax(np.maximum(self._q_lo - q, q - self._q_hi)))
-            raise InvalidStateError(
-                "q",
-                f"joint {bad + 1} at {q[bad]:.4f} rad is beyond its limits "
-                f"[{self._limits.q_min[bad]:.4f}, {self._limits.q_max[bad]:.4f}] rad by more "
-                f"than {self.config.state_limit_tolerance_rad} rad",
-            )
+        self._state_checker.check(state)
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
         """Compute this cycle's joint torques from ``state``.

@@ -23,6 +23,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from qpwipe._validation import finite_vector, nonnegative_float, positive_float
+from qpwipe.controller import StateChecker
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.errors import QpwipeValueError
 from qpwipe.model import RobotModel
@@ -114,6 +115,7 @@ class ImpedanceController:
         self.damping = 2.0 * np.sqrt(np.array([k_dt] * 3 + [k_dr] * 3))
         self.nullspace_stiffness = cfg.nullspace_stiffness
         self.error = np.zeros(6)
+        self._checker = StateChecker(self.robot.limits, 0.05)
 
     def set_target(self, position: NDArray[np.float64], rotation: NDArray[np.float64] | None = None
                    ) -> None:
@@ -139,7 +141,12 @@ class ImpedanceController:
         self._initialised = False
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
-        """One cycle of the impedance law; returns the total torque [N m], gravity included."""
+        """One cycle of the impedance law; returns the total torque [N m], gravity included.
+
+        Raises:
+            InvalidStateError: the state has NaN/inf, a wrong shape or a joint beyond its limit.
+        """
+        self._checker.check(state)
         terms = self.terms
         terms.update(state.q, state.dq)
         if not self._initialised:
@@ -171,6 +178,7 @@ class ImpedanceController:
 
     def hold(self, state: RobotState) -> NDArray[np.float64]:
         """Safe hold: gravity plus joint damping, within the 1 N m per cycle rate."""
+        self._checker.check(state)
         self.terms.update(state.q, state.dq)
         step = self.config.max_torque_step_nm
         tau_d = self.tau_d_prev + np.clip(-5.0 * state.dq - self.tau_d_prev, -step, step)
