@@ -9,7 +9,6 @@ import pytest
 from qpwipe.backends.pinocchio_sim import PinocchioBackend
 from qpwipe.controller import Controller, ControllerConfig
 from qpwipe.errors import InvalidStateError, QpwipeValueError, TaskNotFound
-from qpwipe.model import RobotModel
 from qpwipe.solver import SolveStatus
 from qpwipe.state import RobotState
 from tests.conftest import random_configuration

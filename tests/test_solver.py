@@ -57,8 +57,8 @@ def test_proxsuite_and_qpsolvers_agree(robot, solver: str) -> None:
         assert problem.max_violation(ours.x) < 1e-5
         # Same optimal cost, and the same torques to the accuracy the conditioning allows: the
         # regularisation (1e-6) leaves directions where a residual of 1e-9 moves x by ~1e-3.
-        def cost(x: np.ndarray) -> float:
-            return float(0.5 * x @ problem.H @ x + problem.g @ x)
+        def cost(x: np.ndarray, p: QPProblem = problem) -> float:
+            return float(0.5 * x @ p.H @ x + p.g @ x)
 
         assert cost(ours.x) == pytest.approx(cost(theirs), rel=1e-6, abs=1e-8)
         np.testing.assert_allclose(problem.C @ ours.x, problem.C @ theirs, atol=5e-3)

@@ -1,4 +1,4 @@
-"""Each task's QP rows against an independent computation, and its Jacobian by finite differences."""
+"""Each task's QP rows against an independent computation; Jacobians by finite differences."""
 
 from __future__ import annotations
 

@@ -101,7 +101,7 @@ def test_no_board_where_expected_faults_and_holds(robot) -> None:
     ctrl = Controller(robot)
     plant = PinocchioBackend(robot, environment=_board_env(z=-0.2), substeps=2)
     behaviour = WipingBehaviour(ctrl, Board((0.5, 0.0, BOARD_Z)), SHORT)
-    phases, _, _ = _run(behaviour, plant)
+    _run(behaviour, plant)
     assert behaviour.phase is Phase.FAULT
     assert "no contact" in (behaviour.fault_reason or "")
     # the safe hold keeps being computed after the fault
@@ -138,7 +138,7 @@ def test_impedance_baseline_runs_the_same_behaviour(robot) -> None:
         descend_depth_m=0.05,
     )
     behaviour = WipingBehaviour(imp, Board((0.5, 0.0, BOARD_Z)), cfg)
-    phases, forces, errors = _run(behaviour, plant, max_cycles=40_000)
+    phases, _, _ = _run(behaviour, plant, max_cycles=40_000)
     assert Phase.WIPE in set(phases.tolist())
     assert behaviour.phase in (Phase.DONE, Phase.RETURN, Phase.RETRACT) or behaviour.done
 
