@@ -16,6 +16,7 @@ previous solution. :func:`solve_with_qpsolvers` solves the same problem through 
 from __future__ import annotations
 
 import enum
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -202,7 +203,7 @@ class ProxQPSolver:
         result.status = _PROXQP_STATUS.get(info.status, SolveStatus.NOT_RUN)
         result.iterations = int(info.iter)
         np.copyto(result.x, qp.results.x)
-        if result.status is SolveStatus.SOLVED and not np.all(np.isfinite(result.x)):
+        if result.status is SolveStatus.SOLVED and not math.isfinite(float(result.x.sum())):
             result.status = SolveStatus.NOT_FINITE
         result.solve_time_us = (time.perf_counter_ns() - start) * 1e-3
         return result

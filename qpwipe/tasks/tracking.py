@@ -198,8 +198,8 @@ class CartesianTrackingTask(Task):
             t3 *= self.ki_pos * dt
             t3 *= self._sqrt_w[:3, 0] > 0.0
             self._integral += t3
-            np.clip(self._integral, -self.integral_limit_m_s, self.integral_limit_m_s,
-                    out=self._integral)
+            np.minimum(self._integral, self.integral_limit_m_s, out=self._integral)
+            np.maximum(self._integral, -self.integral_limit_m_s, out=self._integral)
             np.dot(S, self._integral, out=t3)
             a[:3] += t3
         np.dot(S.T, terms.J[:3], out=A_rows[:3])
