@@ -28,6 +28,7 @@ from qpwipe.dynamics import DynamicsTerms
 from qpwipe.errors import QpwipeValueError
 from qpwipe.model import RobotModel
 from qpwipe.state import RobotState, TorqueCommand
+from qpwipe.tasks.tracking import check_rotation
 
 
 @dataclass(slots=True)
@@ -122,7 +123,7 @@ class ImpedanceController:
         """Set the equilibrium pose target (base frame, [m]); it is reached through the filter."""
         self.position_target[:] = finite_vector("position", position, 3)
         if rotation is not None:
-            self.rotation_target[:] = np.asarray(rotation, dtype=float)
+            self.rotation_target[:] = check_rotation("rotation", rotation)
         if not self._initialised:
             self.position_d[:] = self.position_target
             self.quat_d = pin.Quaternion(self.rotation_target)

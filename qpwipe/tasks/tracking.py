@@ -13,7 +13,8 @@ from qpwipe.state import RobotState
 from qpwipe.tasks.task import N_DDQ, Objective, Task
 
 
-def _check_rotation(name: str, value: object) -> NDArray[np.float64]:
+def check_rotation(name: str, value: object) -> NDArray[np.float64]:
+    """Return ``value`` as a 3x3 rotation matrix, or raise naming ``name``."""
     R = finite_matrix(name, value, (3, 3))
     if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0.0:
         raise QpwipeValueError(f"{name} must be a rotation matrix (orthonormal, det +1)")
@@ -133,7 +134,7 @@ class CartesianTrackingTask(Task):
             0.0 if acceleration is None else finite_vector("acceleration", acceleration, 3)
         )
         if rotation is not None:
-            self.R_ref[:] = _check_rotation("rotation", rotation)
+            self.R_ref[:] = check_rotation("rotation", rotation)
         self.w_ref[:] = (
             0.0
             if angular_velocity is None
@@ -152,7 +153,7 @@ class CartesianTrackingTask(Task):
         """Set the selection frame (base-frame rotation whose columns are its axes) and the six
         per-axis weights ``[x, y, z, rx, ry, rz]`` (linear axes in the selection frame,
         angular axes in the base frame); a zero weight releases that axis."""
-        self.selection_rotation[:] = _check_rotation("selection rotation", rotation)
+        self.selection_rotation[:] = check_rotation("selection rotation", rotation)
         w = finite_vector("axis_weights", axis_weights, 6)
         if np.any(w < 0.0):
             raise QpwipeValueError(f"axis_weights must be >= 0, got {w.tolist()}")
