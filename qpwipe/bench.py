@@ -71,7 +71,21 @@ def machine_info() -> dict[str, object]:
         "pinocchio": pin.__version__,
         "proxsuite": proxsuite.__version__,
         "load_average_1min": os.getloadavg()[0],
+        "numpy_add7_ns": _numpy_call_ns(),
     }
+
+
+def _numpy_call_ns() -> float:
+    """A speed gauge of the machine at benchmark time: one 7-element ``np.add(out=)`` [ns].
+
+    The controller's step is about a hundred such calls; on these shared machines this figure
+    has been seen between 350 and 1000 ns, so compare runs through it."""
+    import timeit
+
+    a, b = np.zeros(7), np.ones(7)
+    n = 200_000
+    best = min(timeit.repeat(lambda: np.add(a, b, out=a), number=n, repeat=5))
+    return best / n * 1e9
 
 
 def hygiene_configs() -> dict[str, RealtimeConfig]:
@@ -182,6 +196,14 @@ def main(argv: list[str] | None = None) -> int:
 
         results = run_franka_benchmark(args.seconds)
         results["machine"] = machine_info()
+        loop, stub = results["loop"], results["stub"]
+        print_summary("franka via stub", {**loop, "solver_failures": results["solver_failures"]})
+        print(f"  stub: round trip mean {stub.get('round_trip_mean_us', 0.0):.1f} us, max "
+              f"{stub.get('round_trip_max_us', 0.0):.1f} us; commands in time "
+              f"{stub.get('commands_in_time')}, lost {stub.get('commands_lost')} (excused "
+              f"{stub.get('commands_lost_excused')}), success rate {stub.get('success_rate')}, "
+              f"max lost in a row {stub.get('max_lost_in_a_row')}; states missed by the "
+              f"client {results['missed_states_at_client']}")
     else:
         configs = hygiene_configs()
         names = args.configs or list(configs)

@@ -79,6 +79,11 @@ class WipeLog:
         self._coverage_source: Callable[[], float] | None = None
         self._diag = getattr(behaviour.controller, "diagnostics", None)
 
+    @property
+    def has_coverage(self) -> bool:
+        """True when the backend reports the cleaning coverage (a simulator with ink)."""
+        return self._coverage_source is not None
+
     def set_coverage_source(self, source: Callable[[], float] | None) -> None:
         """Where :meth:`record` reads the cleaning coverage (a sim backend's ``coverage``)."""
         self._coverage_source = source
@@ -155,7 +160,9 @@ def compute_metrics(
     before = a["t"] < circle_start
     metrics["approach_peak_force_n"] = float(np.max(a["f_meas"][before], initial=0.0))
     metrics["contact_lost_ms"] = behaviour.contact_lost_cycles * dt * 1e3
-    metrics["coverage"] = float(a["coverage"][-1]) if n and np.any(a["coverage"]) else 0.0
+    # A robot backend has no ink model: the coverage is unknown there, not zero.
+    has_ink = log.has_coverage
+    metrics["coverage"] = (float(a["coverage"][-1]) if n else 0.0) if has_ink else None
     # limits, from the logged state and commands
     tol = 1e-6
     q_bad = np.any((a["q"] > lim.q_max + tol) | (a["q"] < lim.q_min - tol), axis=1)
@@ -197,12 +204,15 @@ TARGETS = {
 """The default scenario's targets (issue 4), checked by :func:`check_targets`."""
 
 
-def check_targets(metrics: dict[str, Any]) -> dict[str, bool]:
-    """Which of :data:`TARGETS` the metrics meet."""
-    ok: dict[str, bool] = {}
+def check_targets(metrics: dict[str, Any]) -> dict[str, bool | None]:
+    """Which of :data:`TARGETS` the metrics meet (None: not measurable on this backend, e.g.
+    the coverage on a robot, which has no ink model)."""
+    ok: dict[str, bool | None] = {}
     for key, (op, bound) in TARGETS.items():
         value = metrics.get(key)
-        if value is None:
+        if value is None and key == "coverage" and "coverage" in metrics:
+            ok[key] = None
+        elif value is None:
             ok[key] = False
         elif op == "<=":
             ok[key] = value <= bound
@@ -427,7 +437,7 @@ def format_summary(metrics: dict[str, Any]) -> str:
         value = metrics.get(key)
         text = "n/a" if value is None else (f"{value:.3f}" if isinstance(value, float)
                                              else str(value))
-        flag = "ok" if met.get(key) else "MISSED"
+        flag = "n/a" if met.get(key, False) is None else ("ok" if met.get(key) else "MISSED")
         lines.append(f"{key:24s} {text:>12s}  {op} {bound}  {flag}")
     lines.append(f"{'sim_time_s':24s} {metrics.get('sim_time_s', 0.0):12.3f}")
     lines.append(f"{'wall_time_s':24s} {metrics.get('wall_time_s', 0.0):12.3f}")

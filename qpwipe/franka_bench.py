@@ -1,0 +1,57 @@
+"""The 1 kHz loop through the hardware path: pylibfranka against ``qpwipe stub`` on loopback.
+
+Used by ``qpwipe bench --backend franka`` (``benchmarks/loop_latency.py --backend franka``).
+The stub runs in its own process (pylibfranka holds the GIL while it blocks, so client and
+robot cannot share one), simulates the whiteboard scene in MuJoCo and paces states at 1 kHz;
+qpwipe's loop runs the wiping task with the QP controller through :class:`FrankaBackend`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from qpwipe.backends.franka import FrankaBackend
+from qpwipe.backends.franka_stub import StubConfig, StubProcess
+from qpwipe.controller import Controller
+from qpwipe.loop import ControlLoop, LoopConfig
+from qpwipe.model import RobotModel
+from qpwipe.realtime import RealtimeConfig
+from qpwipe.scenario import Scenario
+from qpwipe.wiping import Board, WipingBehaviour
+
+
+def run_franka_benchmark(seconds: float, hygiene: RealtimeConfig | None = None
+                         ) -> dict[str, Any]:
+    """Run the wiping task for ``seconds`` [s] of robot time through the stub; return the loop's
+    summary, the stub's counters (round trip from state sent to command received,
+    ``control_command_success_rate``, lost commands) and the task's end phase."""
+    base = Scenario()
+    laps = max(1, math.ceil((seconds - 10.0) / base.task.lap_duration_s))
+    scenario = base.replace("task", laps=laps)
+    robot = RobotModel(pad=scenario.scene.pad)
+    controller = Controller(robot, scenario.controller)
+    c = scenario.scene.board_center
+    board = Board((c[0], c[1], c[2]), tuple(scenario.scene.board_rotation))
+    behaviour = WipingBehaviour(controller, board, scenario.task)
+    with StubProcess(StubConfig(plant="mujoco")) as stub:
+        backend = FrankaBackend(stub.host, realtime="ignore", model=robot)
+        try:
+            loop = ControlLoop(behaviour, backend,
+                               LoopConfig(hygiene=hygiene or RealtimeConfig(),
+                                          capacity=int(seconds * 1000) + 100))
+            report = loop.run(duration_s=seconds)
+        finally:
+            backend.close()
+        stub_stats = stub.stats()
+    summary = report.summary(skip_first=200)
+    return {
+        "backend": "franka",
+        "seconds": seconds,
+        "stub_host": stub.host,
+        "loop": summary,
+        "stub": stub_stats,
+        "phase_at_end": behaviour.phase.name,
+        "solver_failures": controller.diagnostics.failures,
+        "missed_states_at_client": backend.missed_states,
+    }

@@ -1,0 +1,47 @@
+"""`qpwipe wipe --backend franka` against `qpwipe stub`: the whole task over the real client.
+
+The stub runs in its own process on a free loopback address (pylibfranka holds the GIL while it
+blocks) and simulates the same MuJoCo whiteboard scene. The targets on tracking, force and
+limits are the simulation's. The looser bound: the stub's lost-command limit is raised from
+20 to 200 here, because on a shared 2-core machine two Python processes at 1 kHz (the stub's
+MuJoCo loop and the client's QP) miss runs of commands that a real robot host would not; the
+20-in-a-row rule itself is tested in tests/test_franka_stub.py. Coverage is not measured on
+this path (the robot protocol carries no ink).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from qpwipe.backends.franka_stub import StubConfig, StubProcess
+from qpwipe.cli import main as cli_main
+from qpwipe.limits import PANDA_LIMITS
+
+pytest.importorskip("pylibfranka")
+
+
+def test_wipe_through_the_stub_meets_the_sim_targets(tmp_path, capsys) -> None:
+    config = tmp_path / "scenario.toml"
+    config.write_text("[task]\nlaps = 1\nlap_duration_s = 4.0\nforce_ramp_s = 0.3\n"
+                      "done_hold_s = 0.2\n")
+    with StubProcess(StubConfig(plant="mujoco", lost_command_limit=200)) as stub:
+        rc = cli_main(["wipe", "--backend", "franka", "--robot-ip", stub.host,
+                       "--config", str(config), "--out", str(tmp_path / "out"),
+                       "--no-figures"])
+        stats = stub.stats()
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert m["completed"] and m["backend"] == "franka"
+    assert m["tracking_rms_mm"] <= 1.0 and m["tracking_max_mm"] <= 3.0
+    assert m["force_rms_error_n"] <= 1.0 and m["contact_lost_ms"] == 0
+    assert m["approach_peak_force_n"] <= 15.0
+    assert m["limit_violations"] == 0 and m["solver_failures"] == 0
+    assert m["coverage"] is None and m["targets_met"]["coverage"] is None
+    assert stats["motions_finished"] == 1 and stats["communication_violations"] == 0
+    log = np.load(tmp_path / "out" / "log.npz")
+    steps = np.diff(np.vstack([np.zeros((1, 7)), log["tau_cmd"]]), axis=0)
+    assert np.all(np.abs(steps) <= PANDA_LIMITS.dtau_max * 1e-3 + 1e-9)
