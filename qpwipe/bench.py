@@ -197,7 +197,11 @@ def main(argv: list[str] | None = None) -> int:
         results = run_franka_benchmark(args.seconds)
         results["machine"] = machine_info()
         loop, stub = results["loop"], results["stub"]
-        print_summary("franka via stub", {**loop, "solver_failures": results["solver_failures"]})
+        if results["aborted"]:
+            print(f"[franka via stub] ABORTED: {results['aborted']}")
+        if loop:
+            print_summary("franka via stub",
+                          {**loop, "solver_failures": results["solver_failures"]})
         print(f"  stub: round trip mean {stub.get('round_trip_mean_us', 0.0):.1f} us, max "
               f"{stub.get('round_trip_max_us', 0.0):.1f} us; commands in time "
               f"{stub.get('commands_in_time')}, lost {stub.get('commands_lost')} (excused "

@@ -14,7 +14,8 @@ from typing import Any
 from qpwipe.backends.franka import FrankaBackend
 from qpwipe.backends.franka_stub import StubConfig, StubProcess
 from qpwipe.controller import Controller
-from qpwipe.loop import ControlLoop, LoopConfig
+from qpwipe.errors import BackendError
+from qpwipe.loop import ControlLoop, LoopConfig, LoopReport, report_from
 from qpwipe.model import RobotModel
 from qpwipe.realtime import RealtimeConfig
 from qpwipe.scenario import Scenario
@@ -34,21 +35,28 @@ def run_franka_benchmark(seconds: float, hygiene: RealtimeConfig | None = None
     c = scenario.scene.board_center
     board = Board((c[0], c[1], c[2]), tuple(scenario.scene.board_rotation))
     behaviour = WipingBehaviour(controller, board, scenario.task)
+    aborted: str | None = None
     with StubProcess(StubConfig(plant="mujoco")) as stub:
         backend = FrankaBackend(stub.host, realtime="ignore", model=robot)
         try:
             loop = ControlLoop(behaviour, backend,
                                LoopConfig(hygiene=hygiene or RealtimeConfig(),
                                           capacity=int(seconds * 1000) + 100))
-            report = loop.run(duration_s=seconds)
+            report: LoopReport | None = loop.run(duration_s=seconds)
+        except BackendError as exc:
+            # The robot's 20-lost-commands rule (or another reflex) ended the motion: that is
+            # a result of the benchmark, reported with the figures of what ran.
+            aborted = str(exc)
+            report = report_from(exc)
         finally:
             backend.close()
         stub_stats = stub.stats()
-    summary = report.summary(skip_first=200)
+    summary = report.summary(skip_first=min(200, max(report.recorded - 1, 0))) if report else {}
     return {
         "backend": "franka",
         "seconds": seconds,
         "stub_host": stub.host,
+        "aborted": aborted,
         "loop": summary,
         "stub": stub_stats,
         "phase_at_end": behaviour.phase.name,
