@@ -31,7 +31,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import numpy as np
 import pinocchio as pin
@@ -43,6 +43,8 @@ from qpwipe.errors import InvalidStateError, QpwipeValueError
 from qpwipe.impedance import ImpedanceController
 from qpwipe.state import RobotState, TorqueCommand
 from qpwipe.trajectory import CircularPath, PathTrajectory, RectilinearPath, TrapezoidalProfile
+
+_T = TypeVar("_T")
 
 _MAX_LOSS_EVENTS = 10
 """Contact losses recorded as events; later ones are only counted (``contact_losses``)."""
@@ -475,7 +477,7 @@ class WipingBehaviour:
         cfg = self.config
         seg = self._segment
         if self.phase is Phase.APPROACH:
-            assert seg is not None
+            seg = self._require(seg)
             seg.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
             if t >= seg.t_end:
                 self._enter(Phase.DESCEND, t)
@@ -487,7 +489,7 @@ class WipingBehaviour:
                 )
             return
         if self.phase is Phase.DESCEND:
-            assert seg is not None
+            seg = self._require(seg)
             if self.measured_force_n > cfg.contact_threshold_n:
                 self._contact_time = t
                 self._contact_force = self.measured_force_n
@@ -505,7 +507,7 @@ class WipingBehaviour:
             return
         if self.phase is Phase.WIPE:
             self._wipe_reference(t)
-            assert self._wipe_path is not None
+            wipe_path = self._require(self._wipe_path)
             ramped = t >= self._contact_time + cfg.force_ramp_s
             if ramped and self.measured_force_n < cfg.contact_lost_threshold_n:
                 self.contact_lost_cycles += 1
@@ -518,7 +520,7 @@ class WipingBehaviour:
                 if self.contact_losses <= _MAX_LOSS_EVENTS:
                     self.events.append((t, "contact regained"))
                 self._lost = False
-            if t >= self._wipe_path.t_end:
+            if t >= wipe_path.t_end:
                 self._enter(Phase.RETRACT, t)
                 self._unload_start = t
                 np.copyto(self._hold_point, self._p)
@@ -550,7 +552,7 @@ class WipingBehaviour:
                 )
             return
         if self.phase is Phase.RETURN:
-            assert seg is not None
+            seg = self._require(seg)
             seg.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
             if t >= seg.t_end:
                 self._enter(Phase.DONE, t)
@@ -559,6 +561,13 @@ class WipingBehaviour:
             self._hold(self.home_position, self.home_rotation)
             if t >= self._t0 + cfg.done_hold_s:
                 self.done = True
+
+    @staticmethod
+    def _require(value: _T | None) -> _T:
+        """The phase's motion object; its absence is a bug in the state machine, not input."""
+        if value is None:
+            raise RuntimeError("WipingBehaviour: phase entered without its motion (internal error)")
+        return value
 
     def _hold(self, point: NDArray[np.float64], R: NDArray[np.float64]) -> None:
         np.copyto(self._p, point)
@@ -570,18 +579,18 @@ class WipingBehaviour:
 
     def _wipe_reference(self, t: float) -> None:
         cfg = self.config
-        assert self._wipe_path is not None
+        wipe_path = self._require(self._wipe_path)
         ramp = min(max((t - self._contact_time) / cfg.force_ramp_s, 0.0), 1.0)
         # Smooth ramp (cubic) from the contact force to the wiping force.
         smooth = ramp * ramp * (3.0 - 2.0 * ramp)
         force = self._contact_force + smooth * (cfg.wipe_force_n - self._contact_force)
         self.desired_force_n = force
         self.sink.press(self.board_R, force)
-        if t < self._wipe_path.t_start:
+        if t < wipe_path.t_start:
             # Settle on the touch point while the force ramps up.
             self._hold(self.touch_point, self.wipe_rotation)
         else:
-            self._wipe_path.sample_into(t, self._p, self._v, self._a)
+            wipe_path.sample_into(t, self._p, self._v, self._a)
             np.copyto(self._R, self.wipe_rotation)
             self._w[:] = 0.0
             self._dw[:] = 0.0
