@@ -199,7 +199,65 @@ def _compute_ruckig(
 # --------------------------------------------------------------------------------------------
 
 
-class TrapezoidalProfile:
+class _ProfileBase:
+    """The float-or-array interface shared by the time laws; subclasses provide
+    ``sample_scalar(t)`` and ``_sample_array(t)``."""
+
+    def sample_scalar(self, t: float) -> tuple[float, float, float]:
+        raise NotImplementedError
+
+    def _sample_array(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        raise NotImplementedError
+
+    @overload
+    def sample(self, t: float) -> tuple[float, float, float]: ...
+
+    @overload
+    def sample(self, t: NDArray[Any]) -> tuple[FloatArray, FloatArray, FloatArray]: ...
+
+    def sample(
+        self, t: float | NDArray[Any]
+    ) -> tuple[float, float, float] | tuple[FloatArray, FloatArray, FloatArray]:
+        """``(q, dq/dt, d2q/dt2)`` at time ``t`` [s]: floats for a float, arrays for an array."""
+        if isinstance(t, float | int):
+            return self.sample_scalar(float(t))
+        times = _as_time_array(t)
+        if times.ndim == 0:
+            return self.sample_scalar(float(times))
+        return self._sample_array(times)
+
+    @overload
+    def position(self, t: float) -> float: ...
+
+    @overload
+    def position(self, t: NDArray[Any]) -> FloatArray: ...
+
+    def position(self, t: float | NDArray[Any]) -> float | FloatArray:
+        """``q(t)`` [rad or m]."""
+        return self.sample(t)[0]
+
+    @overload
+    def velocity(self, t: float) -> float: ...
+
+    @overload
+    def velocity(self, t: NDArray[Any]) -> FloatArray: ...
+
+    def velocity(self, t: float | NDArray[Any]) -> float | FloatArray:
+        """``dq/dt(t)`` [rad/s or m/s]."""
+        return self.sample(t)[1]
+
+    @overload
+    def acceleration(self, t: float) -> float: ...
+
+    @overload
+    def acceleration(self, t: NDArray[Any]) -> FloatArray: ...
+
+    def acceleration(self, t: float | NDArray[Any]) -> float | FloatArray:
+        """``d2q/dt2(t)`` [rad/s² or m/s²]."""
+        return self.sample(t)[2]
+
+
+class TrapezoidalProfile(_ProfileBase):
     """The seed's trapezoidal velocity profile from ``q_i`` to ``q_f`` in ``t_f`` seconds.
 
     With ``Δ = q_f - q_i`` and the cruise velocity ``v_c`` (the seed's ``q̇'_c``) satisfying
@@ -370,52 +428,6 @@ class TrapezoidalProfile:
         ddq = np.where(outside, 0.0, ddq)
         return q, dq, ddq
 
-    @overload
-    def sample(self, t: float) -> tuple[float, float, float]: ...
-
-    @overload
-    def sample(self, t: NDArray[Any]) -> tuple[FloatArray, FloatArray, FloatArray]: ...
-
-    def sample(
-        self, t: float | NDArray[Any]
-    ) -> tuple[float, float, float] | tuple[FloatArray, FloatArray, FloatArray]:
-        """``(q, dq/dt, d2q/dt2)`` at time ``t`` [s]: floats for a float, arrays for an array."""
-        if isinstance(t, float | int):
-            return self.sample_scalar(float(t))
-        times = _as_time_array(t)
-        if times.ndim == 0:
-            return self.sample_scalar(float(times))
-        return self._sample_array(times)
-
-    @overload
-    def position(self, t: float) -> float: ...
-
-    @overload
-    def position(self, t: NDArray[Any]) -> FloatArray: ...
-
-    def position(self, t: float | NDArray[Any]) -> float | FloatArray:
-        """``q(t)`` [rad or m]."""
-        return self.sample(t)[0]
-
-    @overload
-    def velocity(self, t: float) -> float: ...
-
-    @overload
-    def velocity(self, t: NDArray[Any]) -> FloatArray: ...
-
-    def velocity(self, t: float | NDArray[Any]) -> float | FloatArray:
-        """``dq/dt(t)`` [rad/s or m/s]."""
-        return self.sample(t)[1]
-
-    @overload
-    def acceleration(self, t: float) -> float: ...
-
-    @overload
-    def acceleration(self, t: NDArray[Any]) -> FloatArray: ...
-
-    def acceleration(self, t: float | NDArray[Any]) -> float | FloatArray:
-        """``d2q/dt2(t)`` [rad/s² or m/s²]."""
-        return self.sample(t)[2]
 
     def __repr__(self) -> str:
         return (
@@ -429,7 +441,7 @@ class TrapezoidalProfile:
 # --------------------------------------------------------------------------------------------
 
 
-class RuckigProfile:
+class RuckigProfile(_ProfileBase):
     """A rest-to-rest time-optimal jerk-limited profile from ``q_i`` to ``q_f``, by Ruckig.
 
     Computed once, offline (``Ruckig(1)`` without a cycle time). ``|dq| <= v_max``,
@@ -591,52 +603,6 @@ class RuckigProfile:
         ddq = np.where(outside, 0.0, ddq)
         return q, dq, ddq
 
-    @overload
-    def sample(self, t: float) -> tuple[float, float, float]: ...
-
-    @overload
-    def sample(self, t: NDArray[Any]) -> tuple[FloatArray, FloatArray, FloatArray]: ...
-
-    def sample(
-        self, t: float | NDArray[Any]
-    ) -> tuple[float, float, float] | tuple[FloatArray, FloatArray, FloatArray]:
-        """``(q, dq/dt, d2q/dt2)`` at time ``t`` [s]: floats for a float, arrays for an array."""
-        if isinstance(t, float | int):
-            return self.sample_scalar(float(t))
-        times = _as_time_array(t)
-        if times.ndim == 0:
-            return self.sample_scalar(float(times))
-        return self._sample_array(times)
-
-    @overload
-    def position(self, t: float) -> float: ...
-
-    @overload
-    def position(self, t: NDArray[Any]) -> FloatArray: ...
-
-    def position(self, t: float | NDArray[Any]) -> float | FloatArray:
-        """``q(t)`` [rad or m]."""
-        return self.sample(t)[0]
-
-    @overload
-    def velocity(self, t: float) -> float: ...
-
-    @overload
-    def velocity(self, t: NDArray[Any]) -> FloatArray: ...
-
-    def velocity(self, t: float | NDArray[Any]) -> float | FloatArray:
-        """``dq/dt(t)`` [rad/s or m/s]."""
-        return self.sample(t)[1]
-
-    @overload
-    def acceleration(self, t: float) -> float: ...
-
-    @overload
-    def acceleration(self, t: NDArray[Any]) -> FloatArray: ...
-
-    def acceleration(self, t: float | NDArray[Any]) -> float | FloatArray:
-        """``d2q/dt2(t)`` [rad/s² or m/s²]."""
-        return self.sample(t)[2]
 
     def __repr__(self) -> str:
         return (

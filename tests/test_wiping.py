@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -127,16 +129,9 @@ def test_impedance_baseline_runs_the_same_behaviour(robot) -> None:
         robot, ImpedanceConfig(translational_stiffness=400.0, rotational_stiffness=30.0)
     )
     plant = PinocchioBackend(robot, environment=_board_env(), substeps=4)
-    cfg = WipingConfig(
-        laps=1,
-        lap_duration_s=2.0,
-        hover_height_m=0.02,
-        descend_speed_m_s=0.02,
-        force_ramp_s=0.3,
-        retract_distance_m=0.03,
-        done_hold_s=0.2,
-        descend_depth_m=0.05,
-    )
+    # the impedance approach is slower to press: allow a deeper descent
+    cfg = dataclasses.replace(SHORT, descend_depth_m=0.05, approach_velocity_m_s=0.2,
+                              approach_acceleration_m_s2=0.5)
     behaviour = WipingBehaviour(imp, Board((0.5, 0.0, BOARD_Z)), cfg)
     phases, _, _ = _run(behaviour, plant, max_cycles=40_000)
     assert Phase.WIPE in set(phases.tolist())
