@@ -64,7 +64,8 @@ class ControllerConfig:
         friction_max_coefficient [-]: the fed-forward friction is at most this times the
             measured pressing force.
         sliding_speed_m_s [m/s]: below this in-plane reference speed nothing is fed forward.
-        wrench_filter_hz [Hz]: first-order low-pass on the measured wrench (0 = off).
+        wrench_filter_hz [Hz]: first-order low-pass on the measured wrench that feeds the
+            friction feedforward (0 = off); the force task uses the unfiltered measurement.
         safe_damping [N m s/rad]: joint damping of the safe hold torque.
         position_margin_rad [rad], velocity_margin [-], braking_fraction [-],
             torque_margin [-], rate_margin [-]: margins of the hard limits.
