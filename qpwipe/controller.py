@@ -58,6 +58,8 @@ class ControllerConfig:
         kp_force [-], ki_force [1/s], force_integral_limit_n [N], max_force_n [N]:
             force PI; ``max_force_n`` bounds the commanded normal force.
         kd_normal [1/s], normal_weight: damping of the normal motion while in contact.
+        admittance_m_s_per_n [m/(s N)]: normal velocity asked per newton of force error (0 =
+            pure explicit force control).
         posture_kp [1/s^2], posture_kd [1/s]: posture task gains.
         friction_compensation [-]: fraction of the measured sliding friction fed forward while
             in contact (1 = full compensation, 0 = none); see :meth:`_friction_feedforward`.
