@@ -23,9 +23,10 @@ class NormalForceTask(Task):
     * row 0: ``f_n = f_ref`` with ``f_ref = f_des + kp_force (f_des - f_meas) + I``, where
       ``I = ki_force int(f_des - f_meas) dt`` is clamped to ``+-integral_limit_n`` and frozen
       while ``f_ref`` saturates (anti-windup); ``f_des`` is the feedforward term;
-    * row 1 (weight ``normal_weight``): ``n^T (J ddq + dJ dq) = -kd_normal n^T v``, a damped
-      normal motion, since while in contact the board, not the robot, decides where the tool
-      is along ``n``.
+    * row 1 (weight ``normal_weight``): ``n^T (J ddq + dJ dq) = kd_normal (v_cmd - n^T v)``
+      with ``v_cmd = -admittance_m_s_per_n (f_des - f_meas)`` (0 by default): a damped normal
+      motion, since while in contact the board, not the robot, decides where the tool is
+      along ``n``.
 
     ``f_meas = -n^T f_ext[:3]`` is the measured pressing force (``f_ext`` has Franka's sign,
     positive for the force the robot applies, so pressing along ``-n`` gives ``f_meas > 0``).
@@ -40,6 +41,7 @@ class NormalForceTask(Task):
         kd_normal: Damping of the normal motion [1/s].
         normal_weight: Weight of the normal-motion row [1/(m/s^2)^2].
         max_force_n: Upper bound of ``f_ref`` [N].
+        admittance_m_s_per_n: Normal velocity asked per newton of force error [m/(s N)].
     """
 
     def __init__(
