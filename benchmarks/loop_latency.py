@@ -3,7 +3,7 @@
     python benchmarks/loop_latency.py [--seconds 30] [--json PATH] [--backend sim|franka]
 """
 
-from qpwipe.bench import main
+from qpwipe.cli.bench import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -1,6 +1,6 @@
 """Round trip and command success rate of pylibfranka against the robot stub.
 
-Starts the stub in its own process (``python -m qpwipe.backends.franka_stub`` on a free
+Starts the stub in its own process (``python -m qpwipe.cli.stub`` on a free
 loopback address, Pinocchio plant), connects pylibfranka, runs a torque loop (a joint PD around
 the start configuration, torque above gravity) and reports:
 

@@ -26,8 +26,6 @@ Prints the figures and writes them as JSON. It never asserts a timing.
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import os
 import sys
@@ -157,83 +155,3 @@ def throughput(states: list[RobotState], seconds: float = 3.0) -> dict[str, floa
     elapsed = time.perf_counter() - start
     return {"steps": n, "seconds": elapsed, "steps_per_s": n / elapsed,
             "mean_step_us": elapsed / n * 1e6}
-
-
-def _fmt(block: dict[str, Any], keys: tuple[str, ...]) -> str:
-    return " ".join(f"{k} {block[k]:7.1f}" if block.get(k) is not None else f"{k} -"
-                    for k in keys)
-
-
-def print_summary(name: str, s: dict[str, Any]) -> None:
-    print(f"[{name}] {s['cycles']} cycles, {s['elapsed_s']:.1f} s")
-    print(f"  period us   {_fmt(s['period_us'], ('p50', 'p99', 'max'))}  jitter std "
-          f"{s['jitter_us']['std']:.1f} max {s['jitter_us']['max_abs']:.1f}")
-    print(f"  compute us  {_fmt(s['compute_us'], ('p50', 'p90', 'p99', 'p99.9', 'max'))}")
-    print(f"  total us    {_fmt(s['total_us'], ('p50', 'p99', 'p99.9', 'max'))}")
-    print(f"  misses {s['misses']} ({100 * s['miss_fraction']:.3f} %), longest run "
-          f"{s['longest_miss_run']}, late {s['late_cycles']}, solver failures "
-          f"{s['solver_failures']}")
-    applied = s["realtime"].get("applied", {})
-    refused = s["realtime"].get("refused", {})
-    print(f"  hygiene applied {sorted(applied)} refused {refused or '{}'}")
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seconds", type=float, default=30.0, help="length of each run [s]")
-    parser.add_argument("--json", type=Path, default=None, help="write the figures here")
-    parser.add_argument("--configs", nargs="+", default=None,
-                        help="hygiene settings to run (default: all of full, no-rt-sched, "
-                             "no-gc, off)")
-    parser.add_argument("--backend", choices=["sim", "franka"], default="sim")
-    parser.add_argument("--throughput-seconds", type=float, default=3.0)
-    args = parser.parse_args(argv)
-    if args.seconds <= 0:
-        parser.error("--seconds must be > 0")
-    if args.backend == "franka":
-        from qpwipe.franka_bench import run_franka_benchmark
-
-        results = run_franka_benchmark(args.seconds)
-        results["machine"] = machine_info()
-        loop, stub = results["loop"], results["stub"]
-        if results["aborted"]:
-            print(f"[franka via stub] ABORTED: {results['aborted']}")
-        if loop:
-            print_summary("franka via stub",
-                          {**loop, "solver_failures": results["solver_failures"]})
-        print(f"  stub: round trip mean {stub.get('round_trip_mean_us', 0.0):.1f} us, max "
-              f"{stub.get('round_trip_max_us', 0.0):.1f} us; commands in time "
-              f"{stub.get('commands_in_time')}, lost {stub.get('commands_lost')} (excused "
-              f"{stub.get('commands_lost_excused')}), success rate {stub.get('success_rate')}, "
-              f"max lost in a row {stub.get('max_lost_in_a_row')}; states missed by the "
-              f"client {results['missed_states_at_client']}")
-    else:
-        configs = hygiene_configs()
-        names = args.configs or list(configs)
-        unknown = [n for n in names if n not in configs]
-        if unknown:
-            parser.error(f"unknown --configs {unknown}; choose from {list(configs)}")
-        results = {"machine": machine_info(), "backend": "sim", "seconds": args.seconds,
-                   "runs": {}}
-        states: list[RobotState] = []
-        for name in names:
-            summary, recorded = run_sim(args.seconds, configs[name],
-                                        record_states=0 if states else 2000)
-            states = states or recorded
-            results["runs"][name] = summary
-            print_summary(name, summary)
-        if states:
-            tp = throughput(states, args.throughput_seconds)
-            results["throughput"] = tp
-            print(f"[throughput] Controller.step alone: {tp['steps_per_s']:.0f} steps/s "
-                  f"({tp['mean_step_us']:.1f} us each) on one core")
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2, default=str) + "\n")
-        print(f"wrote {args.json}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -467,7 +467,6 @@ class Controller:
             np.multiply(self._nJ, scale, out=A7[6])
             b7[6] = scale * target
         else:
-            np.dot(force.normal, terms.J[:3], out=self._nJ)
             A7[6] = 0.0
             b7[6] = 0.0
         if w_t != 1.0:
@@ -497,9 +496,13 @@ class Controller:
             if task.weight > 0.0:
                 A, b = task.compute_qp_objective(terms, state, dt)
                 problem.add_least_squares(A, b, task.weight)
-        self._fill_constraints(state, problem)
+        self._fill_constraints(state, problem, normal_row_ready=force.active)
 
-    def _fill_constraints(self, state: RobotState, problem: QPProblem) -> None:
+    def _fill_constraints(
+        self, state: RobotState, problem: QPProblem, normal_row_ready: bool = False
+    ) -> None:
+        """Bounds and torque rows; ``normal_row_ready``: ``_nJ`` already holds ``n^T J_lin``
+        for this cycle (the force task's normal row computed it)."""
         terms = self.terms
         lo, up = self.acceleration_bounds.update(state.q, state.dq)
         problem.lb[:N_DDQ] = lo
@@ -509,7 +512,8 @@ class Controller:
         # Torque rows: tau = M ddq - J_lin^T n f_n + d, d = h + J_lin^T f_fric.
         C = problem.C
         C[:, :N_DDQ] = terms.M
-        np.dot(self.force.normal, terms.J[:3], out=self._nJ)
+        if not normal_row_ready:
+            np.dot(self.force.normal, terms.J[:3], out=self._nJ)
         np.negative(self._nJ, out=C[:, FORCE_INDEX])
         d = self._d
         np.copyto(d, terms.h)

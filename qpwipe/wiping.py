@@ -297,6 +297,7 @@ class _PoseSegment:
         length = float(np.linalg.norm(end - start))
         self.R_start = R_start.copy()
         self.rotvec = pin.log3(R_start.T @ R_end)
+        self.axis_base = self.R_start @ self.rotvec  # the rotation axis*angle, base frame
         self.t_start = t_start
         if length < 1e-9:
             self.trajectory: PathTrajectory | None = None
@@ -324,9 +325,8 @@ class _PoseSegment:
         total = self.length if self.length > 0.0 else self.profile.q_f
         frac, dfrac, ddfrac = s / total, ds / total, dds / total
         np.copyto(R, self.R_start @ pin.exp3(self.rotvec * frac))
-        axis_base = self.R_start @ self.rotvec
-        np.multiply(axis_base, dfrac, out=w)
-        np.multiply(axis_base, ddfrac, out=dw)
+        np.multiply(self.axis_base, dfrac, out=w)
+        np.multiply(self.axis_base, ddfrac, out=dw)
 
 
 class WipingBehaviour:
@@ -424,10 +424,10 @@ class WipingBehaviour:
 
     def _check_limits(self, state: RobotState) -> str | None:
         lim = self.limits
-        if np.any(state.q > lim.q_max) or np.any(state.q < lim.q_min):
+        if (state.q > lim.q_max).any() or (state.q < lim.q_min).any():
             j = int(np.argmax(np.maximum(state.q - lim.q_max, lim.q_min - state.q)))
             return f"joint {j + 1} position {state.q[j]:.4f} rad beyond its limit"
-        if np.any(np.abs(state.dq) > lim.dq_max):
+        if (np.abs(state.dq) > lim.dq_max).any():
             j = int(np.argmax(np.abs(state.dq) - lim.dq_max))
             return f"joint {j + 1} velocity {state.dq[j]:.4f} rad/s beyond its limit"
         return None

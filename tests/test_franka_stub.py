@@ -32,9 +32,9 @@ from qpwipe.backends.franka_stub import (
     StubConfig,
     StubProcess,
     free_loopback_host,
-    main,
     pinocchio_plant_factory,
 )
+from qpwipe.cli.stub import main
 from qpwipe.errors import ConfigError
 from qpwipe.model import RobotModel
 

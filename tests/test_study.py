@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from qpwipe.cli.study import main
 from qpwipe.study import (
     RunOutcome,
     RunSpec,
@@ -17,7 +18,6 @@ from qpwipe.study import (
     error_spectrum,
     filtered_equilibrium,
     load_trace,
-    main,
     run_study,
     stiffness_specs,
     sweep_specs,

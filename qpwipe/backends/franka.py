@@ -96,7 +96,8 @@ class FrankaBackend(Backend):
         self.limits: JointLimits = model.limits if model is not None else PANDA_LIMITS
         self.check_limits = bool(check_limits)
         self.reset_tolerance_rad = float(reset_tolerance_rad)
-        self._state = RobotState(tau_J=np.zeros(N_JOINTS))
+        self._tau_J = np.zeros(N_JOINTS)  # the state's tau_J, kept typed as an array
+        self._state = RobotState(tau_J=self._tau_J)
         self._control: Any = None
         self._robot: Any = None
         self._closed = False
@@ -331,8 +332,7 @@ class FrankaBackend(Backend):
         state.q[:] = franka_state.q
         state.dq[:] = franka_state.dq
         state.f_ext[:] = franka_state.O_F_ext_hat_K
-        assert state.tau_J is not None
-        state.tau_J[:] = franka_state.tau_J
+        self._tau_J[:] = franka_state.tau_J
 
     def _motion_error(self, exc: Exception, during: str) -> BackendError:
         """Translate a libfranka exception; the motion is over either way."""

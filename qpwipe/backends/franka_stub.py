@@ -47,14 +47,13 @@ One client at a time: a second concurrent connection is reset at once (libfranka
 ``NetworkException`` instead of waiting).
 
 Use :class:`RobotStub` in a thread (``with RobotStub(host, port) as stub: ...``), or run
-:func:`main` (``python -m qpwipe.backends.franka_stub``, ``qpwipe stub``) as its own process;
+:func:`qpwipe.cli.stub.main` (``qpwipe stub``, ``python -m qpwipe.cli.stub``) as its own process;
 :class:`StubProcess` does the latter for tests. pylibfranka holds the GIL while it blocks, so a
 pylibfranka client cannot share a process with a threaded stub: run one of them elsewhere.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import errno
@@ -77,8 +76,8 @@ import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType, TracebackType
-from typing import Any
+from types import TracebackType
+from typing import Any, TypeVar
 
 import numpy as np
 import pinocchio as pin
@@ -122,7 +121,7 @@ from qpwipe.backends.franka_protocol import (
     encode_response,
     unpack_torque_command,
 )
-from qpwipe.errors import ConfigError, QpwipeValueError
+from qpwipe.errors import BackendError, ConfigError, QpwipeValueError
 from qpwipe.model import ARM_JOINT_NAMES, RobotModel
 from qpwipe.state import RobotState, TorqueCommand
 
@@ -133,7 +132,7 @@ PlantFactory = Callable[[RobotModel], Backend]
 :attr:`TorqueConvention.TOTAL` and its ``write`` must advance exactly one period (1 ms)."""
 
 EXIT_ADDRESS_IN_USE = 3
-"""Exit status of :func:`main` when the address is taken (another stub on it)."""
+"""Exit status of :func:`qpwipe.cli.stub.main` when the address is taken (another stub on it)."""
 
 ROUND_TRIP_BUCKETS_US = (100, 200, 300, 500, 700, 1000)
 """Upper edges [us] of the round-trip histogram in :class:`StubStats`."""
@@ -226,7 +225,7 @@ class StubConfig:
         spin_us: How long before each tick the loop stops sleeping and spins [us].
         handshake_timeout_s: A new connection must send Connect within this time [s].
         message_timeout_s: A started TCP message must be complete within this time [s].
-        log_level: Level of the ``qpwipe.stub`` logger when run by :func:`main`.
+        log_level: Level of the ``qpwipe.stub`` logger when run by :func:`qpwipe.cli.stub.main`.
     """
 
     plant: str = "mujoco"
@@ -512,6 +511,16 @@ def end_effector_inertia(model: RobotModel, urdf: str | None = None) -> EndEffec
 # --------------------------------------------------------------------------------------------
 # Logging off the 1 ms path
 # --------------------------------------------------------------------------------------------
+
+
+_T = TypeVar("_T")
+
+
+def _ready(value: _T | None, what: str) -> _T:
+    """``value``, set up by ``start()``; a missing one is a stub bug, reported as such."""
+    if value is None:
+        raise BackendError(f"robot stub: {what} is not set up (internal error; was start() run?)")
+    return value
 
 
 class _DeferredLog:
@@ -989,8 +998,7 @@ class RobotStub:
     # ---------------------------------------------------------------- UDP in
 
     def _drain_udp(self) -> None:
-        udp = self._udp
-        assert udp is not None
+        udp = _ready(self._udp, "UDP socket")
         stats = self.stats
         rx = self._rx
         conn = self._conn
@@ -1130,8 +1138,7 @@ class RobotStub:
 
     def _accept(self, now_ns: int) -> bool:
         """Accept pending connections; True if one became the client."""
-        listener = self._listener
-        assert listener is not None
+        listener = _ready(self._listener, "TCP listener")
         accepted = False
         while True:
             try:
@@ -1509,13 +1516,11 @@ class RobotStub:
         return self._success_count / self._success_cycles if self._success_cycles else 0.0
 
     def _fill_gravity(self) -> None:
-        state = self._plant_state
-        assert state is not None
+        state = _ready(self._plant_state, "plant state")
         self._gravity[:] = pin.computeGeneralizedGravity(self._pin_model, self._data, state.q)
 
     def _step_plant(self) -> None:
-        plant = self._plant
-        assert plant is not None
+        plant = _ready(self._plant, "plant")
         self._fill_gravity()
         cmd = self._command
         np.add(self._tau_d, self._gravity, out=cmd.tau_total)
@@ -1530,8 +1535,7 @@ class RobotStub:
         """Stop the arm where it is: it settles under the idle hold, then is frozen."""
         self._mode = RobotMode.IDLE
         self._motion_fresh = False
-        state = self._plant_state
-        assert state is not None
+        state = _ready(self._plant_state, "plant state")
         self._tau_d[:] = 0.0
         np.copyto(self._hold_q, state.q)
         self._settling = True
@@ -1540,9 +1544,8 @@ class RobotStub:
     def _settle_step(self) -> None:
         """One cycle of the idle hold: ``g(q) + K (q_hold - q) - D dq`` (clipped to
         ``tau_max``), zero commanded torque; frozen once at rest."""
-        plant = self._plant
-        state = self._plant_state
-        assert plant is not None and state is not None
+        plant = _ready(self._plant, "plant")
+        state = _ready(self._plant_state, "plant state")
         self._fill_gravity()
         cmd = self._command
         hold = self._gravity + _HOLD_STIFFNESS * (self._hold_q - state.q)
@@ -1592,8 +1595,7 @@ class RobotStub:
 
     def _fill_state(self) -> None:
         msg = self._msg
-        state = self._plant_state
-        assert state is not None
+        state = _ready(self._plant_state, "plant state")
         msg.message_id = self._message_id
         moving = self._mode is RobotMode.MOVE
         if self._kinematics_dirty:
@@ -1660,8 +1662,7 @@ class RobotStub:
         conn = self._conn
         if conn is None or conn.udp_target is None:
             return
-        udp = self._udp
-        assert udp is not None
+        udp = _ready(self._udp, "UDP socket")
         try:
             # Stamp before sending: the wakeup of a client on this CPU may preempt us.
             self._sent_ns = time.time_ns()
@@ -1675,10 +1676,6 @@ class RobotStub:
 # --------------------------------------------------------------------------------------------
 # Running as a process
 # --------------------------------------------------------------------------------------------
-
-
-def _stats_line(stub: RobotStub) -> str:
-    return "STATS " + json.dumps(stub.stats.as_dict(), sort_keys=True)
 
 
 def serve(
@@ -1706,92 +1703,6 @@ def serve(
     finally:
         stub.stop()
     return stub.stats.snapshot()
-
-
-def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="qpwipe stub",
-        description="A Franka robot stub speaking libfranka's protocol (version 10) on loopback.",
-    )
-    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    parser.add_argument(
-        "--port", type=int, default=COMMAND_PORT, help="TCP port (default 1337, libfranka's)"
-    )
-    parser.add_argument("--config", type=Path, default=None, help="stub settings, TOML")
-    parser.add_argument(
-        "--plant", choices=("mujoco", "pinocchio"), default=None, help="override config.plant"
-    )
-    parser.add_argument("--log-level", default=None, help="override config.log_level")
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Command line entry: serve until SIGINT/SIGTERM.
-
-    Prints ``READY {json}`` (the TCP and UDP addresses) on stdout once serving, one
-    ``STATS {json}`` line on each SIGUSR1 and a last one on exit. Logs go to stderr.
-
-    Returns:
-        0 after a clean stop, 2 for a bad configuration, 3 (:data:`EXIT_ADDRESS_IN_USE`) when
-        the address is taken, 1 for any other start-up failure.
-    """
-    args = _build_parser().parse_args(argv)
-    try:
-        config = StubConfig.from_toml(args.config) if args.config else StubConfig()
-        overrides: dict[str, Any] = {}
-        if args.plant:
-            overrides["plant"] = args.plant
-        if args.log_level:
-            overrides["log_level"] = args.log_level
-        if overrides:
-            config = dataclasses.replace(config, **overrides)
-    except ConfigError as exc:
-        print(f"qpwipe stub: {exc}", file=sys.stderr)
-        return 2
-    if not logging.getLogger().handlers:
-        logging.basicConfig(
-            stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s"
-        )
-    LOGGER.setLevel(str(config.log_level).upper())
-
-    stop = threading.Event()
-    stub_box: list[RobotStub] = []
-
-    def on_ready(stub: RobotStub) -> None:
-        stub_box.append(stub)
-        info = {"tcp": list(stub.tcp_address), "udp": list(stub.udp_address), "pid": os.getpid()}
-        print("READY " + json.dumps(info), flush=True)
-
-    def on_stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    def on_stats(signum: int, frame: FrameType | None) -> None:
-        if stub_box:
-            print(_stats_line(stub_box[0]), flush=True)
-
-    previous: dict[int, Any] = {}
-    wanted = [(signal.SIGINT, on_stop), (signal.SIGTERM, on_stop)]
-    if hasattr(signal, "SIGUSR1"):
-        wanted.append((signal.SIGUSR1, on_stats))
-    for signum, handler in wanted:
-        try:
-            previous[signum] = signal.signal(signum, handler)
-        except ValueError:  # not the main thread: the caller handles signals
-            break
-    try:
-        serve(args.host, args.port, config, stop_event=stop, on_ready=on_ready)
-    except OSError as exc:
-        print(f"qpwipe stub: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
-        return EXIT_ADDRESS_IN_USE if exc.errno == errno.EADDRINUSE else 1
-    except Exception as exc:
-        print(f"qpwipe stub: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        for number, old_handler in previous.items():
-            signal.signal(number, old_handler)
-    if stub_box:
-        print(_stats_line(stub_box[0]), flush=True)
-    return 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -1856,7 +1767,7 @@ class _LineReader:
 
 
 class StubProcess:
-    """A :func:`main` stub in a child process, on a free loopback address by default.
+    """``qpwipe stub`` (:func:`qpwipe.cli.stub.main`) in a child process, on a free address.
 
     Args:
         config: Stub settings (written to a temporary TOML file).
@@ -1907,7 +1818,7 @@ class StubProcess:
                     [
                         sys.executable,
                         "-m",
-                        "qpwipe.backends.franka_stub",
+                        "qpwipe.cli.stub",
                         "--host",
                         host,
                         "--port",
@@ -1919,8 +1830,7 @@ class StubProcess:
                     stderr=log,
                     stdin=subprocess.DEVNULL,
                 )
-            assert proc.stdout is not None
-            reader = _LineReader(proc.stdout.fileno())
+            reader = _LineReader(_ready(proc.stdout, "child stdout pipe").fileno())
             deadline = time.monotonic() + self.startup_timeout
             while True:
                 line = reader.readline(max(0.0, deadline - time.monotonic()))
@@ -2021,13 +1931,9 @@ __all__ = [
     "end_effector_inertia",
     "franka_urdf",
     "free_loopback_host",
-    "main",
     "mujoco_plant_factory",
     "pinocchio_plant_factory",
     "random_loopback_host",
     "serve",
 ]
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -231,7 +231,8 @@ class MujocoBackend(Backend):
         self._site_xmat = self.data.site_xmat[info.tool_site_id]
         self._qfrc_applied = self.data.qfrc_applied
 
-        self._state = SimRobotState(tau_J=np.zeros(N_JOINTS), perturbed=info.perturbed)
+        self._tau_J = np.zeros(N_JOINTS)  # the state's tau_J, kept typed as an array
+        self._state = SimRobotState(tau_J=self._tau_J, perturbed=info.perturbed)
         self.clipped_cycles = 0
         self.cycles = 0
         self.reset(q0)
@@ -537,8 +538,7 @@ class MujocoBackend(Backend):
         state.t = self.data.time
         state.q[:] = self._qpos
         state.dq[:] = self._qvel
-        assert state.tau_J is not None
-        state.tau_J[:] = self._act_force
+        self._tau_J[:] = self._act_force
 
         # Net contact wrench the pad exerts on the board (sensor: found, force, torque, pos),
         # moved from the force-weighted contact centroid to the tool point. Python floats: six

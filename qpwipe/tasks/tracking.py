@@ -79,6 +79,7 @@ class CartesianTrackingTask(Task):
         self._rows = np.zeros((6, N_DDQ))
         self._kp6 = np.zeros(6)
         self._kd6 = np.zeros(6)
+        self._selected = np.ones(3, dtype=bool)  # linear axes tracked (weight > 0)
         self._update_gain_vectors()
         self.has_reference = False
 
@@ -106,6 +107,7 @@ class CartesianTrackingTask(Task):
         self._kp6[:3], self._kp6[3:] = self.kp_pos, self.kp_rot
         self._kd6[:3], self._kd6[3:] = self.kd_pos, self.kd_rot
         np.sqrt(self.axis_weights, out=self._sqrt_w[:, 0])
+        np.greater(self.axis_weights[:3], 0.0, out=self._selected)
 
     def set_gains(self, **gains: float) -> None:
         super().set_gains(**gains)
@@ -197,7 +199,7 @@ class CartesianTrackingTask(Task):
             t3 = self._tmp3
             np.dot(S.T, err[:3], out=t3)
             t3 *= self.ki_pos * dt
-            t3 *= self._sqrt_w[:3, 0] > 0.0
+            t3 *= self._selected
             self._integral += t3
             np.minimum(self._integral, self.integral_limit_m_s, out=self._integral)
             np.maximum(self._integral, -self.integral_limit_m_s, out=self._integral)

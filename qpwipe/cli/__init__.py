@@ -51,7 +51,7 @@ def _wipe(args: argparse.Namespace) -> int:
 
 
 def _stub(argv: list[str]) -> int:
-    from qpwipe.backends.franka_stub import main as stub_main
+    from qpwipe.cli.stub import main as stub_main
 
     return stub_main(argv)
 
@@ -60,11 +60,11 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``qpwipe`` console script."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "bench":
-        from qpwipe.bench import main as bench_main
+        from qpwipe.cli.bench import main as bench_main
 
         return bench_main(argv[1:])
     if argv and argv[0] == "study":
-        from qpwipe.study import main as study_main
+        from qpwipe.cli.study import main as study_main
 
         return study_main(argv[1:])
     if argv and argv[0] == "stub":

@@ -1,0 +1,125 @@
+"""``qpwipe stub``: the robot stub's command line (``python -m qpwipe.cli.stub``).
+
+The stub itself is :mod:`qpwipe.backends.franka_stub`; this module parses the arguments,
+installs the signal handlers and prints the ``READY`` / ``STATS`` lines that
+:class:`~qpwipe.backends.franka_stub.StubProcess` reads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import errno
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from qpwipe.backends.franka_protocol import COMMAND_PORT
+from qpwipe.backends.franka_stub import (
+    EXIT_ADDRESS_IN_USE,
+    LOGGER,
+    RobotStub,
+    StubConfig,
+    serve,
+)
+from qpwipe.errors import ConfigError
+
+
+def _stats_line(stub: RobotStub) -> str:
+    return "STATS " + json.dumps(stub.stats.as_dict(), sort_keys=True)
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="qpwipe stub",
+        description="A Franka robot stub speaking libfranka's protocol (version 10) on loopback.",
+    )
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument(
+        "--port", type=int, default=COMMAND_PORT, help="TCP port (default 1337, libfranka's)"
+    )
+    parser.add_argument("--config", type=Path, default=None, help="stub settings, TOML")
+    parser.add_argument(
+        "--plant", choices=("mujoco", "pinocchio"), default=None, help="override config.plant"
+    )
+    parser.add_argument("--log-level", default=None, help="override config.log_level")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line entry: serve until SIGINT/SIGTERM.
+
+    Prints ``READY {json}`` (the TCP and UDP addresses) on stdout once serving, one
+    ``STATS {json}`` line on each SIGUSR1 and a last one on exit. Logs go to stderr.
+
+    Returns:
+        0 after a clean stop, 2 for a bad configuration, 3 (:data:`EXIT_ADDRESS_IN_USE`) when
+        the address is taken, 1 for any other start-up failure.
+    """
+    args = _build_parser().parse_args(argv)
+    try:
+        config = StubConfig.from_toml(args.config) if args.config else StubConfig()
+        overrides: dict[str, Any] = {}
+        if args.plant:
+            overrides["plant"] = args.plant
+        if args.log_level:
+            overrides["log_level"] = args.log_level
+        if overrides:
+            config = dataclasses.replace(config, **overrides)
+    except ConfigError as exc:
+        print(f"qpwipe stub: {exc}", file=sys.stderr)
+        return 2
+    if not logging.getLogger().handlers:
+        logging.basicConfig(
+            stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s"
+        )
+    LOGGER.setLevel(str(config.log_level).upper())
+
+    stop = threading.Event()
+    stub_box: list[RobotStub] = []
+
+    def on_ready(stub: RobotStub) -> None:
+        stub_box.append(stub)
+        info = {"tcp": list(stub.tcp_address), "udp": list(stub.udp_address), "pid": os.getpid()}
+        print("READY " + json.dumps(info), flush=True)
+
+    def on_stop(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    def on_stats(signum: int, frame: FrameType | None) -> None:
+        if stub_box:
+            print(_stats_line(stub_box[0]), flush=True)
+
+    previous: dict[int, Any] = {}
+    wanted = [(signal.SIGINT, on_stop), (signal.SIGTERM, on_stop)]
+    if hasattr(signal, "SIGUSR1"):
+        wanted.append((signal.SIGUSR1, on_stats))
+    for signum, handler in wanted:
+        try:
+            previous[signum] = signal.signal(signum, handler)
+        except ValueError:  # not the main thread: the caller handles signals
+            break
+    try:
+        serve(args.host, args.port, config, stop_event=stop, on_ready=on_ready)
+    except OSError as exc:
+        print(f"qpwipe stub: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
+        return EXIT_ADDRESS_IN_USE if exc.errno == errno.EADDRINUSE else 1
+    except Exception as exc:
+        print(f"qpwipe stub: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        for number, old_handler in previous.items():
+            signal.signal(number, old_handler)
+    if stub_box:
+        print(_stats_line(stub_box[0]), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
