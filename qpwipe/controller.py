@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from qpwipe import _kernels
 from qpwipe._validation import finite_vector, nonnegative_float, positive_float
 from qpwipe.constraints import JointAccelerationBounds, TorqueBounds
 from qpwipe.dynamics import DynamicsTerms
@@ -180,29 +181,26 @@ class StateChecker:
         self.tolerance_rad = nonnegative_float("tolerance_rad", tolerance_rad)
         self._q_lo = limits.q_min - tolerance_rad
         self._q_hi = limits.q_max + tolerance_rad
-        self._q_mid = 0.5 * (self._q_lo + self._q_hi)
-        self._q_half = 0.5 * (self._q_hi - self._q_lo)
-        self._tmp = np.zeros(N_DDQ)
 
     def check(self, state: RobotState) -> None:
         """Raise :class:`InvalidStateError` naming the field if ``state`` is unusable."""
         q, dq, f = state.q, state.dq, state.f_ext
-        if not isinstance(q, np.ndarray) or q.shape != (N_DDQ,):
-            raise InvalidStateError("q", f"must be an array of shape (7,), got {_shape(q)}")
-        if not isinstance(dq, np.ndarray) or dq.shape != (N_DDQ,):
-            raise InvalidStateError("dq", f"must be an array of shape (7,), got {_shape(dq)}")
-        if not isinstance(f, np.ndarray) or f.shape != (6,):
-            raise InvalidStateError("f_ext", f"must be an array of shape (6,), got {_shape(f)}")
-        if not math.isfinite(float(q.sum()) + float(dq.sum()) + float(f.sum())):
+        _check_array("q", q, N_DDQ)
+        _check_array("dq", dq, N_DDQ)
+        _check_array("f_ext", f, 6)
+        t = state.t
+        try:
+            t_finite = math.isfinite(t)
+        except TypeError:
+            t_finite = False
+        if not t_finite:
+            raise InvalidStateError("t", f"must be a finite number, got {t!r}")
+        code = _kernels.check_state(q, dq, f, self._q_lo, self._q_hi)
+        if code == _kernels.STATE_NOT_FINITE:
             for name, value in (("q", q), ("dq", dq), ("f_ext", f)):
                 if not np.all(np.isfinite(value)):
                     raise InvalidStateError(name, f"must be finite, got {value.tolist()}")
-        if not math.isfinite(state.t):
-            raise InvalidStateError("t", f"must be finite, got {state.t}")
-        t = self._tmp
-        np.subtract(q, self._q_mid, out=t)
-        np.abs(t, out=t)
-        if (t > self._q_half).any():
+        if code == _kernels.STATE_BEYOND_LIMIT:
             bad = int(np.argmax(np.maximum(self._q_lo - q, q - self._q_hi)))
             raise InvalidStateError(
                 "q",
@@ -210,6 +208,27 @@ class StateChecker:
                 f"[{self._limits.q_min[bad]:.4f}, {self._limits.q_max[bad]:.4f}] rad by more "
                 f"than {self.tolerance_rad} rad",
             )
+
+
+def _check_array(name: str, value: object, size: int) -> None:
+    """A state field must be a contiguous float64 array of shape ``(size,)``."""
+    if (
+        type(value) is not np.ndarray
+        or value.shape != (size,)
+        or value.dtype != np.float64
+        or not value.flags.c_contiguous
+    ):
+        if not isinstance(value, np.ndarray) or value.shape != (size,):
+            raise InvalidStateError(
+                name, f"must be an array of shape ({size},), got {_shape(value)}"
+            )
+        if value.dtype != np.float64:
+            raise InvalidStateError(
+                name, f"must be a float64 array, got dtype {value.dtype} "
+                "(RobotState.from_values converts)",
+            )
+        if not value.flags.c_contiguous:
+            raise InvalidStateError(name, "must be a contiguous array (a copy of a slice)")
 
 
 class Controller:
@@ -271,10 +290,8 @@ class Controller:
         self.tau_d_prev = np.zeros(N_DDQ)
         self._limits = limits
         self._d = np.zeros(N_DDQ)
-        self._tau = np.zeros(N_DDQ)
         self._wrench = np.zeros(6)
         self._friction_force = np.zeros(3)
-        self._slide_direction = np.zeros(3)
         self._wrench_filtered = False
         self._friction_gain = cfg.friction_compensation
         self._filter_alpha = (
@@ -286,16 +303,13 @@ class Controller:
         # Fused assembly buffers: rows 0-5 tracking (weighted), row 6 the normal motion.
         self._A7 = np.zeros((N_DDQ, N_DDQ))
         self._b7 = np.zeros(N_DDQ)
-        self._r7 = np.zeros(N_DDQ)
-        self._g7 = np.zeros(N_DDQ)
-        self._AtA = np.zeros((N_DDQ, N_DDQ))
         self._nJ = np.zeros(N_DDQ)
         self._tmp7 = np.zeros(N_DDQ)
         self._tmp6 = np.zeros(6)
-        self._bound_tmp = np.zeros(N_DDQ)
-        self._h_const = np.zeros((N_VARIABLES, N_VARIABLES))
-        self._h_const_key: tuple[float, float, float] | None = None
-        self._diag_ddq = np.arange(N_DDQ)
+        self._a_des = np.zeros(6)
+        self._R_err = np.zeros((3, 3))
+        self._kernel_out = np.zeros(_kernels.OUT_SIZE)
+        self._residuals = np.zeros(4)
         self._extra_tasks: list[Task] = []
 
     # ----------------------------------------------------------------- configuration
@@ -397,15 +411,18 @@ class Controller:
         diag.solve_time_us = result.solve_time_us
         if result.status is SolveStatus.SOLVED:
             x = result.x
-            tau = self._tau
-            np.dot(self.problem.C, x, out=tau)
-            tau += self._d
-            # The solver meets the bounds to its tolerance; clipping makes them exact.
-            np.minimum(tau, self.torque_bounds.upper, out=tau)
-            np.maximum(tau, self.torque_bounds.lower, out=tau)
-            self.command.set_total(tau, terms.g)
-            self.command.safe = False
-            np.copyto(self.tau_d_prev, self.command.tau_without_gravity)
+            command, force, problem = self.command, self.force, self.problem
+            trq = self.torque_bounds
+            _kernels.finish(
+                x, problem.C, self._d, trq.lower, trq.upper, terms.g,
+                command.tau_total, command.gravity, command.tau_without_gravity, self.tau_d_prev,
+                self._A7, self._b7, self.posture.b, problem.lb, problem.ub,
+                diag.torque_upper_active, diag.torque_lower_active,
+                diag.acceleration_upper_active, diag.acceleration_lower_active,
+                self._residuals, self.tracking.weight, force.active, force.weight,
+                force.reference_force_n,
+            )
+            command.safe = False
             diag.safe_fallback = False
             diag.commanded_force_n = float(x[FORCE_INDEX])
             self._fill_diagnostics(x)
@@ -454,55 +471,45 @@ class Controller:
 
     # ----------------------------------------------------------------- internals
     def _build(self, state: RobotState) -> None:
-        """The fused assembly of the built-in tasks (same H, g as the generic path)."""
+        """The fused assembly of the built-in tasks (same H, g, C, l, u, lb, ub as the generic
+        path), one compiled call (:func:`qpwipe._kernels.assemble`)."""
         terms, problem, dt = self.terms, self.problem, self.dt
         tracking, force, posture = self.tracking, self.force, self.posture
-        A7, b7 = self._A7, self._b7
-        w_t, w_f = tracking.weight, force.weight
-        tracking.fill_rows(terms, dt, A7[:6], b7[:6])
-        f_ref = force.update_reference(terms, state, dt)
+        acc, trq, cfg = self.acceleration_bounds, self.torque_bounds, self.config
+        out = self._kernel_out
+        _kernels.assemble(
+            terms.M, terms.h, terms.g, terms.J, terms.drift, terms.twist, terms.position,
+            terms.rotation,
+            state.q, state.dq, state.f_ext,
+            tracking.p_ref, tracking._vel_ref, tracking._acc_ref, tracking.R_ref,
+            tracking.selection_rotation, tracking._sqrt_w, tracking._kp6, tracking._kd6,
+            tracking._selected, tracking._integral, tracking._error, tracking.ki_pos,
+            tracking.integral_limit_m_s, tracking.weight, dt,
+            force.active, force.normal, force._error, force.desired_force_n, force.kp_force,
+            force.ki_force, force._integral, force.integral_limit_n, force.max_force_n,
+            force.kd_normal, force.admittance_m_s_per_n, force.normal_weight, force.weight,
+            self.regularization.weight,
+            posture.q_ref, posture.b, posture._error, posture.kp, posture.kd, posture.weight,
+            acc._limit, acc._dq_max2, acc._two_a, acc.lower, acc.upper,
+            trq.tau_max, trq.max_step, self.tau_d_prev, trq.lower, trq.upper,
+            self._wrench, self._wrench_filtered, self._filter_alpha, self._friction_gain,
+            cfg.friction_max_coefficient, cfg.sliding_speed_m_s, self._friction_force,
+            problem.H, problem.g, problem.C, problem.l, problem.u, problem.lb, problem.ub,
+            self._A7, self._b7, self._nJ, self._d, self._a_des, self._R_err, out,
+        )
+        self._wrench_filtered = True
+        f_ref = float(out[_kernels.OUT_F_REF])
+        force.reference_force_n = f_ref
+        force.measured_force_n = float(out[_kernels.OUT_MEASURED_FORCE])
         if force.active:
-            target = force.fill_normal_row(terms, self._nJ)
-            scale = math.sqrt(force.normal_weight)
-            np.multiply(self._nJ, scale, out=A7[6])
-            b7[6] = scale * target
-        else:
-            A7[6] = 0.0
-            b7[6] = 0.0
-        if w_t != 1.0:
-            root = math.sqrt(w_t)
-            A7[:6] *= root
-            b7[:6] *= root
-        w_p, w_r = posture.weight, self.regularization.weight
-        key = (w_p, w_r, w_f if force.active else 0.0)
-        if key != self._h_const_key:
-            self._h_const[:] = 0.0
-            self._h_const[self._diag_ddq, self._diag_ddq] = w_p + w_r
-            self._h_const[FORCE_INDEX, FORCE_INDEX] = w_r + key[2]
-            self._h_const_key = key
-        H, g = problem.H, problem.g
-        np.copyto(H, self._h_const)
-        np.dot(A7.T, A7, out=self._AtA)
-        H[:N_DDQ, :N_DDQ] += self._AtA
-        g7 = self._g7
-        np.dot(A7.T, b7, out=g7)
-        if w_p > 0.0:
-            b_post = posture.fill_target(state)
-            np.multiply(b_post, w_p, out=self._tmp7)
-            g7 += self._tmp7
-        np.negative(g7, out=g[:N_DDQ])
-        g[FORCE_INDEX] = -key[2] * f_ref
+            force._integral = float(out[_kernels.OUT_FORCE_INTEGRAL])
         for task in self._extra_tasks:
             if task.weight > 0.0:
                 A, b = task.compute_qp_objective(terms, state, dt)
                 problem.add_least_squares(A, b, task.weight)
-        self._fill_constraints(state, problem, normal_row_ready=force.active)
 
-    def _fill_constraints(
-        self, state: RobotState, problem: QPProblem, normal_row_ready: bool = False
-    ) -> None:
-        """Bounds and torque rows; ``normal_row_ready``: ``_nJ`` already holds ``n^T J_lin``
-        for this cycle (the force task's normal row computed it)."""
+    def _fill_constraints(self, state: RobotState, problem: QPProblem) -> None:
+        """Bounds and torque rows (the generic path's; ``_build`` does the same compiled)."""
         terms = self.terms
         lo, up = self.acceleration_bounds.update(state.q, state.dq)
         problem.lb[:N_DDQ] = lo
@@ -512,8 +519,7 @@ class Controller:
         # Torque rows: tau = M ddq - J_lin^T n f_n + d, d = h + J_lin^T f_fric.
         C = problem.C
         C[:, :N_DDQ] = terms.M
-        if not normal_row_ready:
-            np.dot(self.force.normal, terms.J[:3], out=self._nJ)
+        np.dot(self.force.normal, terms.J[:3], out=self._nJ)
         np.negative(self._nJ, out=C[:, FORCE_INDEX])
         d = self._d
         np.copyto(d, terms.h)
@@ -579,42 +585,18 @@ class Controller:
         np.copyto(self.tau_d_prev, self.command.tau_without_gravity)
 
     def _fill_diagnostics(self, x: NDArray[np.float64]) -> None:
+        """The diagnostics ``finish`` did not write: errors and the residuals by task name."""
         diag = self.diagnostics
         np.copyto(diag.tracking_error, self.tracking._error)
         diag.force_error_n = float(self.force._error[0]) if self.force.active else 0.0
-        # residuals ||A x - b|| of each task (task weight not applied)
-        r = self._r7
-        np.dot(self._A7, x[:N_DDQ], out=r)
-        r -= self._b7
+        r = self._residuals
         res = diag.task_residuals
-        w_t = self.tracking.weight
-        res["tracking"] = math.sqrt(float(np.dot(r[:6], r[:6])) / w_t) if w_t > 0.0 else 0.0
-        res["force"] = (math.hypot(float(x[FORCE_INDEX]) - self.force.reference_force_n,
-                                   float(r[6]) / math.sqrt(self.force.weight))
-                        if self.force.active and self.force.weight > 0.0 else 0.0)
-        np.subtract(x[:N_DDQ], self.posture.b, out=self._tmp7)
-        res["posture"] = math.sqrt(float(np.dot(self._tmp7, self._tmp7)))
-        res["regularization"] = math.sqrt(float(np.dot(x, x)))
+        res["tracking"] = float(r[0])
+        res["force"] = float(r[1])
+        res["posture"] = float(r[2])
+        res["regularization"] = float(r[3])
         for task in self._extra_tasks:
             res[task.name] = task.residual(x)
-        tol = 1e-6
-        tau = self.command.tau_total
-        np.greater_equal(tau, self._upper_tol(self.torque_bounds.upper, tol),
-                         out=diag.torque_upper_active)
-        np.less_equal(tau, self._lower_tol(self.torque_bounds.lower, tol),
-                      out=diag.torque_lower_active)
-        np.greater_equal(x[:N_DDQ], self._upper_tol(self.problem.ub[:N_DDQ], tol),
-                         out=diag.acceleration_upper_active)
-        np.less_equal(x[:N_DDQ], self._lower_tol(self.problem.lb[:N_DDQ], tol),
-                      out=diag.acceleration_lower_active)
-
-    def _upper_tol(self, bound: NDArray[np.float64], tol: float) -> NDArray[np.float64]:
-        np.subtract(bound, tol, out=self._bound_tmp)
-        return self._bound_tmp
-
-    def _lower_tol(self, bound: NDArray[np.float64], tol: float) -> NDArray[np.float64]:
-        np.add(bound, tol, out=self._bound_tmp)
-        return self._bound_tmp
 
 
 def _shape(value: object) -> object:

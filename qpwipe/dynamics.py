@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from qpwipe import _kernels
 from qpwipe.model import RobotModel
 
 
@@ -31,8 +32,6 @@ class DynamicsTerms:
         self._data = robot.model.createData()
         self._tool = robot.tool_frame_id
         n = robot.nv
-        self._zero = np.zeros(n)
-        self._lower_mask = np.tril(np.ones((n, n), dtype=bool), -1)
         self.M = np.zeros((n, n))
         self.h = np.zeros(n)
         self.g = np.zeros(n)
@@ -41,6 +40,19 @@ class DynamicsTerms:
         self.position = np.zeros(3)
         self.rotation = np.eye(3)
         self.twist = np.zeros(6)
+        # Views of Pinocchio's own arrays (they keep their memory for the data's lifetime), so
+        # that one compiled call copies them out each cycle.
+        self._M_view = self._data.M
+        self._nle_view = self._data.nle
+        self._g_view = self._data.g
+        placement = self._data.oMf[self._tool]
+        self._translation_view = placement.translation
+        self._rotation_view = placement.rotation
+        if self._translation_view.flags.owndata or self._M_view.flags.owndata:
+            raise RuntimeError(  # pragma: no cover - a Pinocchio binding that copies
+                "this Pinocchio build returns copies of data.M / oMf[...].translation; "
+                "qpwipe needs the views that Pinocchio >= 3 returns"
+            )
 
     def update(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> None:
         """Recompute every term at joint positions ``q`` [rad] and velocities ``dq`` [rad/s]."""
@@ -49,15 +61,11 @@ class DynamicsTerms:
         # acceleration (so the frame acceleration below is the drift dJ dq).
         pin.computeAllTerms(model, data, q, dq)
         pin.updateFramePlacement(model, data, tool)
-        upper = data.M
-        np.copyto(self.M, upper)
-        np.copyto(self.M, upper.T, where=self._lower_mask)
-        np.copyto(self.h, data.nle)
-        np.copyto(self.g, data.g)
         frame = pin.LOCAL_WORLD_ALIGNED
-        np.copyto(self.J, pin.getFrameJacobian(model, data, tool, frame))
-        np.copyto(self.drift, pin.getFrameClassicalAcceleration(model, data, tool, frame).vector)
-        np.copyto(self.twist, pin.getFrameVelocity(model, data, tool, frame).vector)
-        pose = data.oMf[tool]
-        np.copyto(self.position, pose.translation)
-        np.copyto(self.rotation, pose.rotation)
+        _kernels.gather_terms(
+            self._M_view, self._nle_view, self._g_view,
+            pin.getFrameJacobian(model, data, tool, frame),
+            pin.getFrameClassicalAcceleration(model, data, tool, frame).vector,
+            self._translation_view, self._rotation_view, dq,
+            self.M, self.h, self.g, self.J, self.drift, self.twist, self.position, self.rotation,
+        )

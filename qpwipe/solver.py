@@ -16,7 +16,6 @@ previous solution. :func:`solve_with_qpsolvers` solves the same problem through 
 from __future__ import annotations
 
 import enum
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -25,6 +24,7 @@ import numpy as np
 import proxsuite
 from numpy.typing import NDArray
 
+from qpwipe import _kernels
 from qpwipe._validation import positive_float
 from qpwipe.errors import QpwipeValueError
 
@@ -50,6 +50,9 @@ _PROXQP_STATUS = {
     proxsuite.proxqp.QPSolverOutput.PROXQP_DUAL_INFEASIBLE: SolveStatus.DUAL_INFEASIBLE,
     proxsuite.proxqp.QPSolverOutput.PROXQP_NOT_RUN: SolveStatus.NOT_RUN,
 }
+
+
+_SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 
 
 class QPProblem:
@@ -174,6 +177,8 @@ class ProxQPSolver:
             else proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
         )
         self._initialised = False
+        self._info: Any = None
+        self._x_view: NDArray[np.float64] = np.zeros(n)
         self.result = SolveResult(x=np.zeros(n))
 
     def solve(self, problem: QPProblem, reinitialise: bool = False) -> SolveResult:
@@ -192,18 +197,26 @@ class ProxQPSolver:
                 problem.lb, problem.ub,
             )
             self._initialised = True
+            # proxsuite's results are views of its own memory: fetch them once per init
+            self._info = qp.results.info
+            self._x_view = qp.results.x
         else:
             qp.update(
                 H=problem.H, g=problem.g, C=problem.C, l=problem.l, u=problem.u,
                 l_box=problem.lb, u_box=problem.ub,
             )
         qp.solve()
-        info = qp.results.info
+        info = self._info
         result = self.result
-        result.status = _PROXQP_STATUS.get(info.status, SolveStatus.NOT_RUN)
-        result.iterations = int(info.iter)
-        np.copyto(result.x, qp.results.x)
-        if result.status is SolveStatus.SOLVED and not math.isfinite(float(result.x.sum())):
+        status = info.status
+        if status == _SOLVED:
+            result.status = SolveStatus.SOLVED
+        else:
+            result.status = _PROXQP_STATUS.get(status, SolveStatus.NOT_RUN)
+        result.iterations = info.iter
+        x = result.x
+        x[:] = self._x_view
+        if result.status is SolveStatus.SOLVED and not _kernels.all_finite(x):
             result.status = SolveStatus.NOT_FINITE
         result.solve_time_us = (time.perf_counter_ns() - start) * 1e-3
         return result

@@ -37,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from qpwipe import _kernels
 from qpwipe._validation import finite_vector, nonnegative_float, positive_float
 from qpwipe.controller import Controller
 from qpwipe.errors import InvalidStateError, QpwipeValueError
@@ -198,12 +199,7 @@ class QPSink:
 
     def track(self, p, v, a, R, w, dw) -> None:  # type: ignore[no-untyped-def]
         t = self.controller.tracking
-        np.copyto(t.p_ref, p)
-        np.copyto(t.v_ref, v)
-        np.copyto(t.a_ref, a)
-        np.copyto(t.R_ref, R)
-        np.copyto(t.w_ref, w)
-        np.copyto(t.dw_ref, dw)
+        _kernels.copy_reference(p, v, a, R, w, dw, t.p_ref, t._vel_ref, t._acc_ref, t.R_ref)
         t.has_reference = True
 
     def press(self, board_rotation: NDArray[np.float64], force_n: float) -> None:
@@ -424,13 +420,14 @@ class WipingBehaviour:
 
     def _check_limits(self, state: RobotState) -> str | None:
         lim = self.limits
-        if (state.q > lim.q_max).any() or (state.q < lim.q_min).any():
+        code = _kernels.limit_breach(state.q, state.dq, lim.q_min, lim.q_max, lim.dq_max)
+        if code == _kernels.LIMITS_OK:
+            return None
+        if code == _kernels.LIMIT_POSITION:
             j = int(np.argmax(np.maximum(state.q - lim.q_max, lim.q_min - state.q)))
             return f"joint {j + 1} position {state.q[j]:.4f} rad beyond its limit"
-        if (np.abs(state.dq) > lim.dq_max).any():
-            j = int(np.argmax(np.abs(state.dq) - lim.dq_max))
-            return f"joint {j + 1} velocity {state.dq[j]:.4f} rad/s beyond its limit"
-        return None
+        j = int(np.argmax(np.abs(state.dq) - lim.dq_max))
+        return f"joint {j + 1} velocity {state.dq[j]:.4f} rad/s beyond its limit"
 
     # ---------------------------------------------------------------- the cycle
     def step(self, state: RobotState) -> NDArray[np.float64]:

@@ -1,0 +1,500 @@
+"""The compiled 1 kHz path: the fused QP assembly and the post-solve work in one call each.
+
+:meth:`qpwipe.controller.Controller.step` used to assemble its QP with about a hundred small
+numpy calls; each costs 0.5-1 µs of interpreter and dispatch overhead on these machines, for a
+few nanoseconds of arithmetic on 7-vectors. The functions here do the same arithmetic as the
+Python task classes (``CartesianTrackingTask.fill_rows``, ``NormalForceTask.update_reference``
+and ``fill_normal_row``, ``PostureTask.fill_target``, ``JointAccelerationBounds.update``,
+``TorqueBounds.update`` and the controller's wrench filter and friction feedforward), compiled
+by numba with explicit signatures. The Python classes stay the reference:
+``Controller.build_problem_generic`` assembles the same QP through them, and the tests check
+that both agree to rounding on every cycle of a run.
+
+Every function takes only preallocated arrays and scalars and allocates nothing. The
+signatures are explicit, so each function is compiled once (or loaded from numba's on-disk
+cache) when this module is imported, never on the first control cycle; an array of the wrong
+dtype or layout is a ``TypeError`` at the call, not a silent recompilation.
+
+Frames and units are those of the Python classes: base frame, m, s, N, rad.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numba import njit, types
+
+_F1 = types.Array(types.float64, 1, "C")
+_F2 = types.Array(types.float64, 2, "C")
+_B1 = types.Array(types.boolean, 1, "C")
+# Read-only variants for inputs: they accept writable arrays too, and the read-only arrays of
+# frozen limits or of states decoded from a robot's packets.
+_R1 = types.Array(types.float64, 1, "C", readonly=True)
+_R2 = types.Array(types.float64, 2, "C", readonly=True)
+_RB1 = types.Array(types.boolean, 1, "C", readonly=True)
+_F = types.float64
+_B = types.boolean
+_I = types.int64
+
+# Indices of the scalar outputs of ``assemble`` (its ``out`` array).
+OUT_F_REF = 0
+"""The force PI's reference f_ref [N] (0 when the force task is inactive)."""
+OUT_FORCE_INTEGRAL = 1
+"""The force integrator's new value [N]."""
+OUT_MEASURED_FORCE = 2
+"""Measured pressing force -n^T f_ext[:3] [N]."""
+OUT_SIZE = 3
+
+# Codes of ``check_state``.
+STATE_OK = 0
+STATE_NOT_FINITE = 1
+STATE_BEYOND_LIMIT = 2
+
+def _compiled(signature: Any) -> Any:
+    """numba's ``njit`` as qpwipe uses it: compiled for ``signature`` at import (or loaded from
+    the on-disk cache), without the GIL."""
+    return njit(signature, cache=True, nogil=True)
+
+
+_SMALL_ANGLE = 1e-4
+"""Below this angle [rad], log3 uses the series of theta / sin(theta)."""
+_NEAR_PI = 1e-3
+"""Within this of pi [rad], log3 takes the axis from the symmetric part of R."""
+
+
+@_compiled(_F(_R2, _F1, _I))
+def log3_into(R: np.ndarray, out: np.ndarray, offset: int) -> float:  # pragma: no cover
+    """The rotation vector ``theta * axis`` of rotation matrix ``R`` into
+    ``out[offset:offset + 3]`` [rad], with ``theta`` in [0, pi]; returns ``theta``. Agrees with
+    ``pinocchio.log3``."""
+    v0 = 0.5 * (R[2, 1] - R[1, 2])
+    v1 = 0.5 * (R[0, 2] - R[2, 0])
+    v2 = 0.5 * (R[1, 0] - R[0, 1])
+    s = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)  # sin(theta)
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)  # cos(theta)
+    theta = math.atan2(s, c)
+    if theta < _SMALL_ANGLE:
+        k = 1.0 + theta * theta / 6.0  # theta / sin(theta)
+        out[offset], out[offset + 1], out[offset + 2] = k * v0, k * v1, k * v2
+        return theta
+    if theta < math.pi - _NEAR_PI:
+        k = theta / s
+        out[offset], out[offset + 1], out[offset + 2] = k * v0, k * v1, k * v2
+        return theta
+    # Near pi, sin(theta) is too small to divide by: R + R^T = 2 c I + 2 (1 - c) a a^T
+    # gives the axis a up to sign; the sign comes from the skew part where there is one.
+    one_c = 1.0 - c
+    d0 = max((R[0, 0] - c) / one_c, 0.0)
+    d1 = max((R[1, 1] - c) / one_c, 0.0)
+    d2 = max((R[2, 2] - c) / one_c, 0.0)
+    if d0 >= d1 and d0 >= d2:
+        a0 = math.sqrt(d0)
+        a1 = 0.5 * (R[0, 1] + R[1, 0]) / (one_c * a0)
+        a2 = 0.5 * (R[0, 2] + R[2, 0]) / (one_c * a0)
+        sign = 1.0 if v0 >= 0.0 else -1.0
+    elif d1 >= d2:
+        a1 = math.sqrt(d1)
+        a0 = 0.5 * (R[0, 1] + R[1, 0]) / (one_c * a1)
+        a2 = 0.5 * (R[1, 2] + R[2, 1]) / (one_c * a1)
+        sign = 1.0 if v1 >= 0.0 else -1.0
+    else:
+        a2 = math.sqrt(d2)
+        a0 = 0.5 * (R[0, 2] + R[2, 0]) / (one_c * a2)
+        a1 = 0.5 * (R[1, 2] + R[2, 1]) / (one_c * a2)
+        sign = 1.0 if v2 >= 0.0 else -1.0
+    norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    k = sign * theta / norm
+    out[offset], out[offset + 1], out[offset + 2] = k * a0, k * a1, k * a2
+    return theta
+
+
+@_compiled(_F(_R2, _F1))
+def log3(R: np.ndarray, out: np.ndarray) -> float:  # pragma: no cover - compiled
+    """``log3_into(R, out, 0)``: the rotation vector of ``R`` into ``out`` (3,) [rad]."""
+    return log3_into(R, out, 0)
+
+
+@_compiled(_I(_R1, _R1, _R1, _R1, _R1))
+def check_state(
+    q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray, q_lo: np.ndarray, q_hi: np.ndarray
+) -> int:  # pragma: no cover - compiled
+    """``STATE_OK``, ``STATE_NOT_FINITE`` (a NaN/inf in q, dq or f_ext) or
+    ``STATE_BEYOND_LIMIT`` (q outside ``[q_lo, q_hi]`` [rad]). The caller names the culprit."""
+    total = 0.0
+    for i in range(q.shape[0]):
+        total += q[i] + dq[i]
+    for i in range(f_ext.shape[0]):
+        total += f_ext[i]
+    if not math.isfinite(total):
+        return STATE_NOT_FINITE
+    for i in range(q.shape[0]):
+        if q[i] < q_lo[i] or q[i] > q_hi[i]:
+            return STATE_BEYOND_LIMIT
+    return STATE_OK
+
+
+@_compiled(
+    types.void(
+        # model terms at (q, dq)
+        _R2, _R1, _R1, _R2, _R1, _R1, _R1, _R2,
+        # state
+        _R1, _R1, _R1,
+        # tracking task
+        _R1, _R1, _R1, _R2, _R2, _R2, _R1, _R1, _RB1, _F1, _F1, _F, _F, _F, _F,
+        # force task
+        _B, _R1, _F1, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F,
+        # posture and regularisation
+        _R1, _F1, _F1, _F, _F, _F,
+        # joint-acceleration bounds
+        _R1, _R1, _R1, _F1, _F1,
+        # torque bounds
+        _R1, _R1, _R1, _F1, _F1,
+        # wrench filter and friction feedforward
+        _F1, _B, _F, _F, _F, _F, _F1,
+        # QP arrays
+        _F2, _F1, _F2, _F1, _F1, _F1, _F1,
+        # fused rows, the normal row, the torque offset, scalar outputs
+        _F2, _F1, _F1, _F1, _F1, _F2, _F1,
+    )
+)
+def assemble(
+    M: np.ndarray, h: np.ndarray, grav: np.ndarray, J: np.ndarray, drift: np.ndarray,
+    twist: np.ndarray, position: np.ndarray, rotation: np.ndarray,
+    q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
+    p_ref: np.ndarray, vel_ref: np.ndarray, acc_ref: np.ndarray, R_ref: np.ndarray,
+    S: np.ndarray, sqrt_w: np.ndarray, kp6: np.ndarray, kd6: np.ndarray, selected: np.ndarray,
+    track_integral: np.ndarray, track_error: np.ndarray, ki_pos: float,
+    integral_limit_m_s: float, tracking_weight: float, dt: float,
+    force_active: bool, normal: np.ndarray, force_error: np.ndarray, desired_force_n: float,
+    kp_force: float, ki_force: float, force_integral: float, force_integral_limit_n: float,
+    max_force_n: float, kd_normal: float, admittance: float, normal_weight: float,
+    force_weight: float, regularization_weight: float,
+    q_ref: np.ndarray, posture_b: np.ndarray, posture_error: np.ndarray, posture_kp: float,
+    posture_kd: float, posture_weight: float,
+    limit14: np.ndarray, dq_max14: np.ndarray, two_a14: np.ndarray, acc_lo: np.ndarray,
+    acc_up: np.ndarray,
+    tau_max: np.ndarray, max_step: np.ndarray, tau_d_prev: np.ndarray, tau_lo: np.ndarray,
+    tau_up: np.ndarray,
+    wrench: np.ndarray, wrench_filtered: bool, filter_alpha: float, friction_gain: float,
+    friction_max_coefficient: float, sliding_speed_m_s: float, friction_force: np.ndarray,
+    H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, up: np.ndarray,
+    lb: np.ndarray, ub: np.ndarray,
+    A7: np.ndarray, b7: np.ndarray, nJ: np.ndarray, d: np.ndarray, a_des: np.ndarray,
+    R_err: np.ndarray, out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """One cycle's QP ``(H, g, C, l, u, lb, ub)`` for the built-in tasks, in place.
+
+    The arguments are the arrays and parameters of the controller's tasks and limits (see
+    ``Controller._build``); the integrators (``track_integral``, the wrench filter) advance
+    one period ``dt`` [s]. Scalar results go to ``out`` (``OUT_*`` indices).
+    """
+    n = 7
+    # ---- tracking: a_des = a_ref + kp e + kd (v_ref - v) - dJ dq, base frame
+    for i in range(3):
+        track_error[i] = p_ref[i] - position[i]
+    # orientation error log3(R_ref R^T)
+    for i in range(3):
+        for j in range(3):
+            R_err[i, j] = (R_ref[i, 0] * rotation[j, 0] + R_ref[i, 1] * rotation[j, 1]
+                           + R_ref[i, 2] * rotation[j, 2])
+    log3_into(R_err, track_error, 3)
+    for i in range(6):
+        a_des[i] = (acc_ref[i] + kp6[i] * track_error[i] + kd6[i] * (vel_ref[i] - twist[i])
+                    - drift[i])
+    if ki_pos > 0.0:
+        # integral in the selection frame, on the selected linear axes only
+        for i in range(3):
+            if selected[i]:
+                e_i = S[0, i] * track_error[0] + S[1, i] * track_error[1] + S[2, i] * track_error[2]
+                v = track_integral[i] + ki_pos * dt * e_i
+                track_integral[i] = min(max(v, -integral_limit_m_s), integral_limit_m_s)
+            else:
+                track_integral[i] = min(max(track_integral[i], -integral_limit_m_s),
+                                        integral_limit_m_s)
+        for i in range(3):
+            a_des[i] += (S[i, 0] * track_integral[0] + S[i, 1] * track_integral[1]
+                         + S[i, 2] * track_integral[2])
+    root_t = math.sqrt(tracking_weight)
+    for i in range(3):
+        w_i = sqrt_w[i, 0] * root_t
+        for k in range(n):
+            A7[i, k] = w_i * (S[0, i] * J[0, k] + S[1, i] * J[1, k] + S[2, i] * J[2, k])
+        b7[i] = w_i * (S[0, i] * a_des[0] + S[1, i] * a_des[1] + S[2, i] * a_des[2])
+    for i in range(3, 6):
+        w_i = sqrt_w[i, 0] * root_t
+        for k in range(n):
+            A7[i, k] = w_i * J[i, k]
+        b7[i] = w_i * a_des[i]
+
+    # ---- force: PI on the pressing force, and the damped normal-motion row
+    n0, n1, n2 = normal[0], normal[1], normal[2]
+    measured = -(n0 * f_ext[0] + n1 * f_ext[1] + n2 * f_ext[2])
+    e_f = desired_force_n - measured
+    force_error[0] = e_f
+    force_error[1] = n0 * twist[0] + n1 * twist[1] + n2 * twist[2]
+    for k in range(n):
+        nJ[k] = n0 * J[0, k] + n1 * J[1, k] + n2 * J[2, k]
+    f_ref = 0.0
+    if force_active:
+        f_unsat = desired_force_n + kp_force * e_f + force_integral
+        saturated_high = f_unsat >= max_force_n and e_f > 0.0
+        saturated_low = f_unsat <= 0.0 and e_f < 0.0
+        if not (saturated_high or saturated_low):
+            force_integral += ki_force * dt * e_f
+            force_integral = min(max(force_integral, -force_integral_limit_n),
+                                 force_integral_limit_n)
+        f_ref = desired_force_n + kp_force * e_f + force_integral
+        f_ref = min(max(f_ref, 0.0), max_force_n)
+        drift_n = n0 * drift[0] + n1 * drift[1] + n2 * drift[2]
+        v_cmd = -admittance * e_f
+        target = kd_normal * (v_cmd - force_error[1]) - drift_n
+        scale = math.sqrt(normal_weight)
+        for k in range(n):
+            A7[6, k] = scale * nJ[k]
+        b7[6] = scale * target
+    else:
+        for k in range(n):
+            A7[6, k] = 0.0
+        b7[6] = 0.0
+    out[OUT_F_REF] = f_ref
+    out[OUT_FORCE_INTEGRAL] = force_integral
+    out[OUT_MEASURED_FORCE] = measured
+
+    # ---- posture target b = kp (q_ref - q) - kd dq
+    for k in range(n):
+        posture_error[k] = q_ref[k] - q[k]
+        posture_b[k] = posture_error[k] * posture_kp - dq[k] * posture_kd
+
+    # ---- cost: H = A7^T A7 + w_p I + w_r I (+ w_f on f_n), g = -(A7^T b7 + w_p b_post)
+    w_f = force_weight if force_active else 0.0
+    for i in range(n + 1):
+        for j in range(n + 1):
+            H[i, j] = 0.0
+    for i in range(n):
+        for j in range(i, n):
+            s = 0.0
+            for r in range(n):
+                s += A7[r, i] * A7[r, j]
+            H[i, j] = s
+            H[j, i] = s
+        H[i, i] += posture_weight + regularization_weight
+        s = 0.0
+        for r in range(n):
+            s += A7[r, i] * b7[r]
+        if posture_weight > 0.0:
+            s += posture_weight * posture_b[i]
+        g[i] = -s
+    H[n, n] = regularization_weight + w_f
+    g[n] = -w_f * f_ref
+
+    # ---- joint-acceleration bounds (the viability bounds of JointAccelerationBounds)
+    for i in range(2 * n):
+        sign = 1.0 if i < n else -1.0
+        j = i if i < n else i - n
+        v = sign * dq[j]
+        dist = limit14[i] - (sign * q[j] + v * dt)
+        b = dq_max14[i]
+        b = min(b, v + dist * (2.0 / dt))
+        b = min(b, math.sqrt(two_a14[i] * max(dist, 0.0)))
+        b = (b - v) / dt
+        if i < n:
+            acc_up[j] = b
+        else:
+            acc_lo[j] = -b
+    for j in range(n):
+        acc_lo[j] = min(acc_lo[j], acc_up[j])
+        lb[j] = acc_lo[j]
+        ub[j] = acc_up[j]
+    lb[n] = 0.0
+    ub[n] = max_force_n if force_active else 0.0
+
+    # ---- torque rows: tau = M ddq - J_lin^T n f_n + d, d = h + J_lin^T f_fric
+    for i in range(n):
+        for k in range(n):
+            C[i, k] = M[i, k]
+        C[i, n] = -nJ[i]
+        d[i] = h[i]
+    # wrench filter (first order) feeding the friction feedforward
+    if not wrench_filtered or filter_alpha >= 1.0:
+        for i in range(6):
+            wrench[i] = f_ext[i]
+    else:
+        for i in range(6):
+            wrench[i] += filter_alpha * (f_ext[i] - wrench[i])
+    friction_force[0] = 0.0
+    friction_force[1] = 0.0
+    friction_force[2] = 0.0
+    if force_active and friction_gain > 0.0:
+        v0, v1, v2 = vel_ref[0], vel_ref[1], vel_ref[2]
+        v_n = n0 * v0 + n1 * v1 + n2 * v2
+        u0, u1, u2 = v0 - v_n * n0, v1 - v_n * n1, v2 - v_n * n2
+        speed = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        if speed >= sliding_speed_m_s:
+            u0, u1, u2 = u0 / speed, u1 / speed, u2 / speed
+            w0, w1, w2 = wrench[0], wrench[1], wrench[2]
+            along = u0 * w0 + u1 * w1 + u2 * w2
+            pressing = -(n0 * w0 + n1 * w1 + n2 * w2)
+            limit = friction_max_coefficient * max(pressing, 0.0)
+            magnitude = friction_gain * min(max(along, 0.0), limit)
+            if magnitude > 0.0:
+                friction_force[0] = magnitude * u0
+                friction_force[1] = magnitude * u1
+                friction_force[2] = magnitude * u2
+                for k in range(n):
+                    d[k] += (friction_force[0] * J[0, k] + friction_force[1] * J[1, k]
+                             + friction_force[2] * J[2, k])
+    # torque box with the rate limit on the torque without gravity (TorqueBounds)
+    for k in range(n):
+        centre = grav[k] + tau_d_prev[k]
+        t_lo = max(centre - max_step[k], grav[k] - tau_max[k], -tau_max[k])
+        t_up = min(centre + max_step[k], grav[k] + tau_max[k], tau_max[k])
+        t_lo = min(t_lo, t_up)
+        tau_lo[k] = t_lo
+        tau_up[k] = t_up
+        lo[k] = t_lo - d[k]
+        up[k] = t_up - d[k]
+
+
+@_compiled(
+    types.void(
+        _R1, _R2, _R1, _R1, _R1, _R1, _F1, _F1, _F1, _F1,
+        _R2, _R1, _R1, _R1, _R1,
+        _B1, _B1, _B1, _B1, _F1, _F, _B, _F, _F,
+    )
+)
+def finish(
+    x: np.ndarray, C: np.ndarray, d: np.ndarray, tau_lo: np.ndarray, tau_up: np.ndarray,
+    grav: np.ndarray, tau_total: np.ndarray, gravity: np.ndarray, tau_without_gravity: np.ndarray,
+    tau_d_prev: np.ndarray,
+    A7: np.ndarray, b7: np.ndarray, posture_b: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+    torque_upper_active: np.ndarray, torque_lower_active: np.ndarray,
+    acceleration_upper_active: np.ndarray, acceleration_lower_active: np.ndarray,
+    residuals: np.ndarray, tracking_weight: float, force_active: bool, force_weight: float,
+    reference_force_n: float,
+) -> None:  # pragma: no cover - compiled
+    """After a successful solve: the torque ``tau = C x + d`` clipped to its bounds [N m] into
+    the command arrays and ``tau_d_prev``, the task residuals into ``residuals``
+    ([tracking, force, posture, regularisation]) and the active-bound flags."""
+    n = 7
+    tol = 1e-6
+    for i in range(n):
+        t = d[i]
+        for k in range(n + 1):
+            t += C[i, k] * x[k]
+        # the solver meets the bounds to its tolerance; clipping makes them exact
+        t = max(min(t, tau_up[i]), tau_lo[i])
+        tau_total[i] = t
+        gravity[i] = grav[i]
+        tau_without_gravity[i] = t - grav[i]
+        tau_d_prev[i] = t - grav[i]
+        torque_upper_active[i] = t >= tau_up[i] - tol
+        torque_lower_active[i] = t <= tau_lo[i] + tol
+        acceleration_upper_active[i] = x[i] >= ub[i] - tol
+        acceleration_lower_active[i] = x[i] <= lb[i] + tol
+    # residuals ||A x - b|| of each task, the task weight taken out
+    track = 0.0
+    r6 = 0.0
+    for r in range(n):
+        s = -b7[r]
+        for k in range(n):
+            s += A7[r, k] * x[k]
+        if r < 6:
+            track += s * s
+        else:
+            r6 = s
+    residuals[0] = math.sqrt(track / tracking_weight) if tracking_weight > 0.0 else 0.0
+    if force_active and force_weight > 0.0:
+        residuals[1] = math.hypot(x[n] - reference_force_n, r6 / math.sqrt(force_weight))
+    else:
+        residuals[1] = 0.0
+    post = 0.0
+    reg = x[n] * x[n]
+    for k in range(n):
+        e = x[k] - posture_b[k]
+        post += e * e
+        reg += x[k] * x[k]
+    residuals[2] = math.sqrt(post)
+    residuals[3] = math.sqrt(reg)
+
+
+_A1 = types.Array(types.float64, 1, "A", readonly=True)
+_A2 = types.Array(types.float64, 2, "A", readonly=True)
+
+
+@_compiled(types.void(_A2, _A1, _A1, _A2, _A1, _A1, _A2, _R1,
+               _F2, _F1, _F1, _F2, _F1, _F1, _F1, _F2))
+def gather_terms(
+    M_upper: np.ndarray, nle: np.ndarray, grav: np.ndarray, J: np.ndarray, drift: np.ndarray,
+    translation: np.ndarray, rotation: np.ndarray, dq: np.ndarray,
+    M: np.ndarray, h: np.ndarray, g: np.ndarray, J_out: np.ndarray, drift_out: np.ndarray,
+    twist: np.ndarray, position: np.ndarray, rotation_out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Copy Pinocchio's terms into :class:`~qpwipe.dynamics.DynamicsTerms`' arrays: ``M`` made
+    symmetric from its upper triangle, and the tool twist ``J dq`` [m/s; rad/s]."""
+    n = M.shape[0]
+    for i in range(n):
+        for j in range(i, n):
+            M[i, j] = M_upper[i, j]
+            M[j, i] = M_upper[i, j]
+        h[i] = nle[i]
+        g[i] = grav[i]
+    for r in range(6):
+        s = 0.0
+        for k in range(n):
+            J_out[r, k] = J[r, k]
+            s += J[r, k] * dq[k]
+        twist[r] = s
+        drift_out[r] = drift[r]
+    for i in range(3):
+        position[i] = translation[i]
+        for j in range(3):
+            rotation_out[i, j] = rotation[i, j]
+
+
+@_compiled(types.void(_R1, _R1, _R1, _R2, _R1, _R1, _F1, _F1, _F1, _F2))
+def copy_reference(
+    p: np.ndarray, v: np.ndarray, a: np.ndarray, R: np.ndarray, w: np.ndarray,
+    dw: np.ndarray, p_ref: np.ndarray, vel_ref: np.ndarray, acc_ref: np.ndarray,
+    R_ref: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """A pose reference into a tracking task's arrays: ``vel_ref = [v; w]``,
+    ``acc_ref = [a; dw]`` (base frame, m, m/s, m/s^2, rad/s, rad/s^2)."""
+    for i in range(3):
+        p_ref[i] = p[i]
+        vel_ref[i] = v[i]
+        vel_ref[3 + i] = w[i]
+        acc_ref[i] = a[i]
+        acc_ref[3 + i] = dw[i]
+        for j in range(3):
+            R_ref[i, j] = R[i, j]
+
+
+@_compiled(_B(_R1))
+def all_finite(x: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """True when every element of ``x`` is finite."""
+    for i in range(x.shape[0]):  # noqa: SIM110 - numba compiles no generator expressions
+        if not math.isfinite(x[i]):
+            return False
+    return True
+
+
+LIMITS_OK = 0
+LIMIT_POSITION = 1
+LIMIT_VELOCITY = 2
+
+
+@_compiled(_I(_R1, _R1, _R1, _R1, _R1))
+def limit_breach(
+    q: np.ndarray, dq: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, dq_max: np.ndarray
+) -> int:  # pragma: no cover - compiled
+    """``LIMIT_POSITION`` if a joint is outside ``[q_min, q_max]`` [rad], ``LIMIT_VELOCITY``
+    if ``|dq| > dq_max`` [rad/s], else ``LIMITS_OK``."""
+    for i in range(q.shape[0]):
+        if q[i] > q_max[i] or q[i] < q_min[i]:
+            return LIMIT_POSITION
+    for i in range(q.shape[0]):
+        if abs(dq[i]) > dq_max[i]:
+            return LIMIT_VELOCITY
+    return LIMITS_OK

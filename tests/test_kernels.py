@@ -1,0 +1,200 @@
+"""The compiled 1 kHz path (qpwipe._kernels) against independent computations.
+
+The fused assembly is checked cycle by cycle against the tasks' generic Python path over a run
+with integrators, the wrench filter and the friction feedforward active; the post-solve kernel
+against numpy formulas; ``log3`` against Pinocchio, including the angles where the formula
+changes (near 0 and near pi).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpwipe import _kernels
+from qpwipe.controller import Controller
+from qpwipe.errors import InvalidStateError
+from qpwipe.state import RobotState
+from qpwipe.wiping import QPSink
+from tests.conftest import random_configuration
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    return pin.exp3(axis / np.linalg.norm(axis) * angle)
+
+
+def test_log3_matches_pinocchio_over_all_angles() -> None:
+    rng = np.random.default_rng(3)
+    angles = np.concatenate([
+        [0.0, 1e-12, 1e-9, 1e-6, 9e-5, 1.1e-4, 1e-3],
+        rng.uniform(0.0, math.pi, 300),
+        math.pi - np.array([2e-3, 1.1e-3, 9e-4, 1e-4, 1e-6]),
+    ])
+    out = np.zeros(3)
+    for angle in angles:
+        R = _rotation(rng.normal(size=3), float(angle))
+        theta = _kernels.log3(R, out)
+        np.testing.assert_allclose(out, pin.log3(R), atol=1e-9, err_msg=f"angle {angle}")
+        assert theta == pytest.approx(np.linalg.norm(pin.log3(R)), abs=1e-9)
+
+
+def test_log3_at_exactly_pi_gives_a_valid_rotation_vector() -> None:
+    """At pi the axis sign is arbitrary; exp3 of the result must give R back."""
+    out = np.zeros(3)
+    rng = np.random.default_rng(4)
+    axes = [np.eye(3)[i] for i in range(3)] + [rng.normal(size=3) for _ in range(50)]
+    for axis in axes:
+        R = _rotation(axis, math.pi)
+        theta = _kernels.log3(R, out)
+        assert theta == pytest.approx(math.pi, abs=1e-9)
+        np.testing.assert_allclose(pin.exp3(out), R, atol=1e-9)
+
+
+def _contact_controller(robot, q: np.ndarray) -> Controller:
+    ctrl = Controller(robot)
+    ctrl.set_task_weight("tracking", 2.5)
+    ctrl.set_task_weight("posture", 0.01)
+    ctrl.set_task_weight("force", 0.7)
+    pose = robot.tool_pose(q)
+    board = pin.exp3(np.array([0.1, -0.2, 0.3]))
+    ctrl.tracking.set_reference(pose.translation + 0.01, board[:, 0] * 0.1,
+                                rotation=pose.rotation)
+    ctrl.enter_contact(board, 8.0)
+    return ctrl
+
+
+def test_fused_assembly_equals_the_generic_path_on_every_cycle_of_a_run(robot) -> None:
+    """Integrators, the wrench filter and the friction feedforward advance alike in both
+    paths; the QP and the integrator states agree on each of 300 cycles."""
+    rng = np.random.default_rng(11)
+    q = random_configuration(robot, rng, margin=0.3)
+    dq = np.zeros(7)
+    fused, generic = _contact_controller(robot, q), _contact_controller(robot, q)
+    board = fused.tracking.selection_rotation
+    n = board[:, 2]
+    fed_forward = 0
+    for cycle in range(300):
+        # pressing 8-12 N along -n, sliding friction along +x of the board, noise
+        pressing = 10.0 + 2.0 * math.sin(cycle * 0.05)
+        f = np.zeros(6)
+        f[:3] = -pressing * n + 0.5 * pressing * board[:, 0] + rng.normal(size=3) * 0.3
+        f[3:] = rng.normal(size=3) * 0.1
+        state = RobotState.from_values(q, dq, f, t=cycle * 1e-3)
+        expected = generic.build_problem_generic(state)
+        fused.step(state)
+        for name in ("H", "g", "C", "l", "u", "lb", "ub"):
+            np.testing.assert_allclose(getattr(fused.problem, name), getattr(expected, name),
+                                       rtol=1e-10, atol=1e-9, err_msg=f"{name} cycle {cycle}")
+        np.testing.assert_allclose(fused.tracking._integral, generic.tracking._integral,
+                                   rtol=1e-12, atol=1e-15)
+        assert fused.force._integral == pytest.approx(generic.force._integral, abs=1e-12)
+        assert fused.force.reference_force_n == pytest.approx(
+            generic.force.reference_force_n, abs=1e-12)
+        np.testing.assert_allclose(fused._wrench, generic._wrench, atol=1e-12)
+        np.testing.assert_allclose(fused._friction_force, generic._friction_force, atol=1e-12)
+        fed_forward += bool(np.any(fused._friction_force))
+        # the rate limiter's memory follows the fused controller's command
+        generic.tau_d_prev[:] = fused.tau_d_prev
+        q = q + dq * 1e-3
+        dq = np.clip(dq + rng.normal(size=7) * 0.02, -0.3, 0.3)
+    assert fed_forward > 250, "the friction feedforward was not exercised"
+
+
+def test_finish_matches_numpy_formulas(robot) -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        q = random_configuration(robot, rng, margin=0.3)
+        ctrl = _contact_controller(robot, q)
+        f = np.zeros(6)
+        f[:3] = -9.0 * ctrl.force.normal
+        state = RobotState.from_values(q, rng.uniform(-0.5, 0.5, 7), f)
+        ctrl.step(state)
+        if ctrl.diagnostics.safe_fallback:
+            continue
+        x = ctrl.solver.result.x
+        P, tb = ctrl.problem, ctrl.torque_bounds
+        tau = np.clip(P.C @ x + ctrl._d, tb.lower, tb.upper)
+        np.testing.assert_allclose(ctrl.command.tau_total, tau, atol=1e-12)
+        np.testing.assert_allclose(ctrl.command.tau_without_gravity, tau - ctrl.terms.g,
+                                   atol=1e-12)
+        np.testing.assert_allclose(ctrl.tau_d_prev, tau - ctrl.terms.g, atol=1e-12)
+        r = ctrl._A7 @ x[:7] - ctrl._b7
+        res = ctrl.diagnostics.task_residuals
+        assert res["tracking"] == pytest.approx(np.linalg.norm(r[:6]) / math.sqrt(2.5))
+        assert res["force"] == pytest.approx(
+            math.hypot(x[7] - ctrl.force.reference_force_n, r[6] / math.sqrt(0.7)))
+        assert res["posture"] == pytest.approx(np.linalg.norm(x[:7] - ctrl.posture.b))
+        assert res["regularization"] == pytest.approx(np.linalg.norm(x))
+        diag = ctrl.diagnostics
+        np.testing.assert_array_equal(diag.torque_upper_active, tau >= tb.upper - 1e-6)
+        np.testing.assert_array_equal(diag.torque_lower_active, tau <= tb.lower + 1e-6)
+        np.testing.assert_array_equal(diag.acceleration_upper_active, x[:7] >= P.ub[:7] - 1e-6)
+        np.testing.assert_array_equal(diag.acceleration_lower_active, x[:7] <= P.lb[:7] + 1e-6)
+
+
+def test_read_only_state_arrays_are_accepted(robot) -> None:
+    """States decoded from a robot's packets are read-only views; step takes them as they are."""
+    ctrl = Controller(robot)
+    pose = robot.tool_pose(robot.q_home)
+    ctrl.tracking.set_reference(pose.translation, rotation=pose.rotation)
+    arrays = []
+    for values in (robot.q_home, np.zeros(7), np.zeros(6)):
+        a = np.array(values, dtype=float)
+        a.flags.writeable = False
+        arrays.append(a)
+    tau = ctrl.step(RobotState(t=0.0, q=arrays[0], dq=arrays[1], f_ext=arrays[2]))
+    np.testing.assert_allclose(tau, ctrl.terms.g, atol=0.5)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("q", np.zeros(7, dtype=np.int64), "float64"),
+        ("dq", np.zeros(14)[::2], "contiguous"),
+        ("f_ext", np.zeros(6, dtype=np.float32), "float64"),
+        ("q", np.zeros(6), r"shape \(7,\)"),
+    ],
+)
+def test_state_arrays_of_the_wrong_kind_are_rejected_by_name(robot, field, value, message):
+    ctrl = Controller(robot)
+    state = RobotState.from_values(robot.q_home)
+    setattr(state, field, value)
+    with pytest.raises(InvalidStateError, match=message) as info:
+        ctrl.step(state)
+    assert field in str(info.value)
+
+
+def test_state_codes(robot) -> None:
+    lo, hi = robot.limits.q_min.copy(), robot.limits.q_max.copy()
+    q, z6 = robot.q_home.copy(), np.zeros(6)
+    assert _kernels.check_state(q, np.zeros(7), z6, lo, hi) == _kernels.STATE_OK
+    bad = z6.copy()
+    bad[4] = np.inf
+    assert _kernels.check_state(q, np.zeros(7), bad, lo, hi) == _kernels.STATE_NOT_FINITE
+    q2 = q.copy()
+    q2[3] = hi[3] + 1e-9
+    assert _kernels.check_state(q2, np.zeros(7), z6, lo, hi) == _kernels.STATE_BEYOND_LIMIT
+    dq = np.zeros(7)
+    lim = robot.limits
+    assert _kernels.limit_breach(q, dq, lim.q_min, lim.q_max, lim.dq_max) == _kernels.LIMITS_OK
+    dq[6] = -lim.dq_max[6] * 1.01
+    assert (_kernels.limit_breach(q, dq, lim.q_min, lim.q_max, lim.dq_max)
+            == _kernels.LIMIT_VELOCITY)
+    assert (_kernels.limit_breach(q2, dq, lim.q_min, lim.q_max, lim.dq_max)
+            == _kernels.LIMIT_POSITION)
+
+
+def test_the_sink_copies_a_reference_into_the_tracking_task(robot) -> None:
+    ctrl = Controller(robot)
+    rng = np.random.default_rng(9)
+    p, v, a, w, dw = (rng.normal(size=3) for _ in range(5))
+    R = pin.exp3(rng.normal(size=3))
+    QPSink(ctrl).track(p, v, a, R, w, dw)
+    t = ctrl.tracking
+    for got, want in ((t.p_ref, p), (t.v_ref, v), (t.a_ref, a), (t.R_ref, R), (t.w_ref, w),
+                      (t.dw_ref, dw)):
+        np.testing.assert_array_equal(got, want)
+    assert t.has_reference
