@@ -423,16 +423,33 @@ _A1 = types.Array(types.float64, 1, "A", readonly=True)
 _A2 = types.Array(types.float64, 2, "A", readonly=True)
 
 
-@_compiled(types.void(_A2, _A1, _A1, _A2, _A1, _A1, _A2, _R1,
-               _F2, _F1, _F1, _F2, _F1, _F1, _F1, _F2))
-def gather_terms(
-    M_upper: np.ndarray, nle: np.ndarray, grav: np.ndarray, J: np.ndarray, drift: np.ndarray,
-    translation: np.ndarray, rotation: np.ndarray, dq: np.ndarray,
-    M: np.ndarray, h: np.ndarray, g: np.ndarray, J_out: np.ndarray, drift_out: np.ndarray,
-    twist: np.ndarray, position: np.ndarray, rotation_out: np.ndarray,
+@_compiled(
+    types.void(
+        _A2, _A1, _A1, _A2, _A2, _A1, _A1, _A1, _R2, _R1, _R1,
+        _F2, _F1, _F1, _F2, _F1, _F1, _F1, _F2,
+    )
+)
+def frame_terms(
+    M_upper: np.ndarray, nle: np.ndarray, grav: np.ndarray, J_world: np.ndarray,
+    oR_joint: np.ndarray, op_joint: np.ndarray, v_joint: np.ndarray, a_joint: np.ndarray,
+    jR_frame: np.ndarray, jp_frame: np.ndarray, dq: np.ndarray,
+    M: np.ndarray, h: np.ndarray, g: np.ndarray, J: np.ndarray, drift: np.ndarray,
+    twist: np.ndarray, position: np.ndarray, rotation: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """Copy Pinocchio's terms into :class:`~qpwipe.dynamics.DynamicsTerms`' arrays: ``M`` made
-    symmetric from its upper triangle, and the tool twist ``J dq`` [m/s; rad/s]."""
+    """The tool terms of :class:`~qpwipe.dynamics.DynamicsTerms` from Pinocchio's data after
+    ``computeAllTerms`` (which leaves the joint kinematics at zero joint acceleration):
+
+    * ``M`` symmetric from its upper triangle, ``h``, ``g`` copied;
+    * tool pose ``oMf = oMi * iMf`` from the parent joint's placement (``oR_joint``,
+      ``op_joint``) and the frame's fixed placement in it (``jR_frame``, ``jp_frame``);
+    * ``J`` at the tool origin, base-frame axes (Pinocchio's LOCAL_WORLD_ALIGNED), from the
+      joint Jacobians in the WORLD convention, whose linear part is the velocity of the point
+      at the base origin: ``J_lin[:, k] = Jw_lin[:, k] + Jw_ang[:, k] x p``;
+    * ``twist = J dq``;
+    * ``drift``, the tool's classical acceleration at zero joint acceleration, from the joint's
+      local spatial velocity ``(v, w)`` and acceleration ``(a, alpha)``:
+      ``oR (a + alpha x r + w x (v + w x r))`` and ``oR alpha``, with ``r`` = ``jp_frame``.
+    """
     n = M.shape[0]
     for i in range(n):
         for j in range(i, n):
@@ -440,17 +457,41 @@ def gather_terms(
             M[j, i] = M_upper[i, j]
         h[i] = nle[i]
         g[i] = grav[i]
+    for i in range(3):
+        for j in range(3):
+            rotation[i, j] = (oR_joint[i, 0] * jR_frame[0, j] + oR_joint[i, 1] * jR_frame[1, j]
+                              + oR_joint[i, 2] * jR_frame[2, j])
+        position[i] = op_joint[i] + (oR_joint[i, 0] * jp_frame[0] + oR_joint[i, 1] * jp_frame[1]
+                                     + oR_joint[i, 2] * jp_frame[2])
+    p0, p1, p2 = position[0], position[1], position[2]
+    for k in range(n):
+        w0, w1, w2 = J_world[3, k], J_world[4, k], J_world[5, k]
+        J[0, k] = J_world[0, k] + (w1 * p2 - w2 * p1)
+        J[1, k] = J_world[1, k] + (w2 * p0 - w0 * p2)
+        J[2, k] = J_world[2, k] + (w0 * p1 - w1 * p0)
+        J[3, k] = w0
+        J[4, k] = w1
+        J[5, k] = w2
     for r in range(6):
         s = 0.0
         for k in range(n):
-            J_out[r, k] = J[r, k]
             s += J[r, k] * dq[k]
         twist[r] = s
-        drift_out[r] = drift[r]
+    # classical acceleration of the tool origin, in the joint frame, then rotated to the base
+    r0, r1, r2 = jp_frame[0], jp_frame[1], jp_frame[2]
+    v0, v1, v2 = v_joint[0], v_joint[1], v_joint[2]
+    w0, w1, w2 = v_joint[3], v_joint[4], v_joint[5]
+    a0, a1, a2 = a_joint[0], a_joint[1], a_joint[2]
+    al0, al1, al2 = a_joint[3], a_joint[4], a_joint[5]
+    vf0 = v0 + (w1 * r2 - w2 * r1)
+    vf1 = v1 + (w2 * r0 - w0 * r2)
+    vf2 = v2 + (w0 * r1 - w1 * r0)
+    c0 = a0 + (al1 * r2 - al2 * r1) + (w1 * vf2 - w2 * vf1)
+    c1 = a1 + (al2 * r0 - al0 * r2) + (w2 * vf0 - w0 * vf2)
+    c2 = a2 + (al0 * r1 - al1 * r0) + (w0 * vf1 - w1 * vf0)
     for i in range(3):
-        position[i] = translation[i]
-        for j in range(3):
-            rotation_out[i, j] = rotation[i, j]
+        drift[i] = oR_joint[i, 0] * c0 + oR_joint[i, 1] * c1 + oR_joint[i, 2] * c2
+        drift[3 + i] = oR_joint[i, 0] * al0 + oR_joint[i, 1] * al1 + oR_joint[i, 2] * al2
 
 
 @_compiled(types.void(_R1, _R1, _R1, _R2, _R1, _R1, _F1, _F1, _F1, _F2))

@@ -41,31 +41,35 @@ class DynamicsTerms:
         self.rotation = np.eye(3)
         self.twist = np.zeros(6)
         # Views of Pinocchio's own arrays (they keep their memory for the data's lifetime), so
-        # that one compiled call copies them out each cycle.
-        self._M_view = self._data.M
-        self._nle_view = self._data.nle
-        self._g_view = self._data.g
-        placement = self._data.oMf[self._tool]
-        self._translation_view = placement.translation
-        self._rotation_view = placement.rotation
-        if self._translation_view.flags.owndata or self._M_view.flags.owndata:
+        # that one compiled call computes the tool terms from them each cycle.
+        data = self._data
+        joint = robot.model.frames[self._tool].parentJoint
+        placement = robot.model.frames[self._tool].placement
+        self._jR_frame = np.ascontiguousarray(placement.rotation, dtype=float)
+        self._jp_frame = np.array(placement.translation, dtype=float)
+        self._M_view = data.M
+        self._nle_view = data.nle
+        self._g_view = data.g
+        self._J_view = data.J
+        self._oR_joint = data.oMi[joint].rotation
+        self._op_joint = data.oMi[joint].translation
+        self._v_joint = data.v[joint].vector
+        self._a_joint = data.a[joint].vector
+        views = (self._M_view, self._nle_view, self._g_view, self._J_view, self._oR_joint,
+                 self._op_joint, self._v_joint, self._a_joint)
+        if any(view.flags.owndata for view in views):
             raise RuntimeError(  # pragma: no cover - a Pinocchio binding that copies
-                "this Pinocchio build returns copies of data.M / oMf[...].translation; "
-                "qpwipe needs the views that Pinocchio >= 3 returns"
+                "this Pinocchio build returns copies of its data arrays (data.M, data.oMi[i], "
+                "data.v[i]...); qpwipe needs the views that Pinocchio >= 3 returns"
             )
 
     def update(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> None:
         """Recompute every term at joint positions ``q`` [rad] and velocities ``dq`` [rad/s]."""
-        model, data, tool = self._model, self._data, self._tool
         # One pass: M (upper triangle), nle, g, joint Jacobians, kinematics at (q, dq) with zero
-        # acceleration (so the frame acceleration below is the drift dJ dq).
-        pin.computeAllTerms(model, data, q, dq)
-        pin.updateFramePlacement(model, data, tool)
-        frame = pin.LOCAL_WORLD_ALIGNED
-        _kernels.gather_terms(
-            self._M_view, self._nle_view, self._g_view,
-            pin.getFrameJacobian(model, data, tool, frame),
-            pin.getFrameClassicalAcceleration(model, data, tool, frame).vector,
-            self._translation_view, self._rotation_view, dq,
+        # acceleration (so the tool's acceleration is the drift dJ dq); then the tool terms.
+        pin.computeAllTerms(self._model, self._data, q, dq)
+        _kernels.frame_terms(
+            self._M_view, self._nle_view, self._g_view, self._J_view, self._oR_joint,
+            self._op_joint, self._v_joint, self._a_joint, self._jR_frame, self._jp_frame, dq,
             self.M, self.h, self.g, self.J, self.drift, self.twist, self.position, self.rotation,
         )

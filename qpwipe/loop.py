@@ -67,6 +67,10 @@ REPORT_ATTRIBUTE = "loop_report"
 PERCENTILES = (("p50", 50.0), ("p90", 90.0), ("p99", 99.0), ("p99.9", 99.9))
 
 
+_NO_CHUNK_NS = 1 << 62
+"""``chunk_ns`` when sleeps are not chunked: longer than any wait."""
+
+
 class LatePolicy(enum.Enum):
     """What the loop's own schedule (a paced simulator) does with ticks that are already past."""
 
@@ -115,6 +119,11 @@ class LoopConfig:
             possible (no sleeping). Ignored for a backend that paces itself.
         late_policy: See :class:`LatePolicy` (only the loop's own schedule uses it).
         spin_margin_s: Sleep until this long before a tick, then spin on ``perf_counter_ns`` [s].
+        sleep_chunk_s: The wait before a tick is slept in pieces no longer than this [s]
+            (``None``: one sleep). On a virtual machine a vCPU that halts for longer than the
+            host's halt polling (typically 50-200 µs) is descheduled, and the next cycle runs
+            on cold caches and branch predictors, two to three times slower; short sleeps keep
+            it scheduled without spinning (docs/benchmarks.md has the figures).
         budget_s: Work budget of one cycle, read end to write end [s]; ``None`` is the nominal
             period. A cycle whose work exceeds it, or that starts more than one period after its
             tick, is a *miss*.
@@ -137,6 +146,7 @@ class LoopConfig:
     realtime: bool = True
     late_policy: LatePolicy = LatePolicy.CATCH_UP
     spin_margin_s: float = 200e-6
+    sleep_chunk_s: float | None = 100e-6
     budget_s: float | None = None
     late_threshold_s: float | None = None
     hold_cycles: int = 1
@@ -148,6 +158,8 @@ class LoopConfig:
     def __post_init__(self) -> None:
         positive_float("LoopConfig.rate_hz", self.rate_hz)
         nonnegative_float("LoopConfig.spin_margin_s", self.spin_margin_s)
+        if self.sleep_chunk_s is not None:
+            positive_float("LoopConfig.sleep_chunk_s", self.sleep_chunk_s)
         if self.budget_s is not None:
             positive_float("LoopConfig.budget_s", self.budget_s)
         if self.late_threshold_s is not None:
@@ -379,6 +391,8 @@ class _Timing:
     budget_ns: int
     late_threshold_ns: int
     margin_ns: int
+    chunk_ns: int
+    """Longest single sleep [ns] (a huge value when sleeps are not chunked)."""
 
 
 @dataclass(slots=True)
@@ -522,6 +536,10 @@ class ControlLoop:
                 else round(config.late_threshold_s * 1e9)
             ),
             margin_ns=round(config.spin_margin_s * 1e9),
+            chunk_ns=(
+                _NO_CHUNK_NS if config.sleep_chunk_s is None
+                else max(1, round(config.sleep_chunk_s * 1e9))
+            ),
         )
 
     def _run(
@@ -600,6 +618,8 @@ class ControlLoop:
         budget_ns = timing.budget_ns
         late_threshold_ns = timing.late_threshold_ns
         margin_ns = timing.margin_ns
+        chunk_ns = timing.chunk_ns
+        chunk_s = chunk_ns * 1e-9
 
         i = misses = late = skipped = run = longest = pending_skip = 0
         phase = 0
@@ -616,6 +636,9 @@ class ControlLoop:
                     now = perf()
                     if now < next_tick:
                         ahead = next_tick - now - margin_ns
+                        while ahead > chunk_ns:
+                            sleep(chunk_s)
+                            ahead = next_tick - perf() - margin_ns
                         if ahead > 0:
                             sleep(ahead * 1e-9)
                         while perf() < next_tick:
@@ -727,7 +750,7 @@ class ControlLoop:
             outcome.phase = 0
             if timing.pacing is Pacing.SCHEDULE:
                 outcome.next_tick = max(outcome.next_tick + timing.period_ns, perf())
-                _wait_until(outcome.next_tick, timing.margin_ns)
+                _wait_until(outcome.next_tick, timing.margin_ns, timing.chunk_ns)
             outcome.phase = 1
             outcome.state = backend.read()
             outcome.phase = 2
@@ -815,9 +838,13 @@ class ControlLoop:
         )
 
 
-def _wait_until(tick_ns: int, margin_ns: int) -> None:
-    """Sleep until ``margin_ns`` before ``tick_ns`` (perf_counter_ns time), then spin to it."""
+def _wait_until(tick_ns: int, margin_ns: int, chunk_ns: int) -> None:
+    """Sleep until ``margin_ns`` before ``tick_ns`` (perf_counter_ns time), in sleeps of at
+    most ``chunk_ns``, then spin to it."""
     ahead = tick_ns - time.perf_counter_ns() - margin_ns
+    while ahead > chunk_ns:
+        time.sleep(chunk_ns * 1e-9)
+        ahead = tick_ns - time.perf_counter_ns() - margin_ns
     if ahead > 0:
         time.sleep(ahead * 1e-9)
     while time.perf_counter_ns() < tick_ns:

@@ -277,6 +277,19 @@ def test_paced_schedule_does_not_drift(model: RobotModel, sim: RecordingSim) -> 
     assert report.skipped_ticks == 0
 
 
+@pytest.mark.parametrize("chunk_s", [None, 20e-6, 300e-6])
+def test_chunked_sleeps_keep_the_schedule(
+    model: RobotModel, sim: RecordingSim, chunk_s: float | None
+) -> None:
+    """However the wait is slept (one sleep, or pieces of 20 or 300 µs), each cycle starts at
+    or after its tick and the mean period is the nominal one."""
+    config = LoopConfig(rate_hz=1000.0, sleep_chunk_s=chunk_s)
+    report = ControlLoop(GravityPD(model), sim, config).run(max_cycles=2000)
+    assert_consistent(report)
+    assert np.all(report.start_ns >= np.arange(2000) * MS)
+    assert report.elapsed_ns / report.cycles / MS == pytest.approx(1.0, rel=0.01)
+
+
 def test_slow_cycles_are_missed(model: RobotModel, sim: RecordingSim) -> None:
     slow = {i: 2e-3 for i in range(50, 400, 100)}
     config = LoopConfig(rate_hz=1000.0)
@@ -568,6 +581,8 @@ def test_bad_arguments_are_rejected(model: RobotModel, sim: RecordingSim) -> Non
     for kwargs in (
         {"rate_hz": 0.0},
         {"spin_margin_s": -1e-3},
+        {"sleep_chunk_s": 0.0},
+        {"sleep_chunk_s": -1e-4},
         {"budget_s": 0.0},
         {"hold_cycles": -1},
         {"capacity": 0},
