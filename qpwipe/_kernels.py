@@ -51,6 +51,7 @@ OUT_SIZE = 3
 STATE_OK = 0
 STATE_NOT_FINITE = 1
 STATE_BEYOND_LIMIT = 2
+STATE_BAD_SHAPE = 3
 
 def _compiled(signature: Any) -> Any:
     """numba's ``njit`` as qpwipe uses it: compiled for ``signature`` at import (or loaded from
@@ -120,8 +121,12 @@ def log3(R: np.ndarray, out: np.ndarray) -> float:  # pragma: no cover - compile
 def check_state(
     q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray, q_lo: np.ndarray, q_hi: np.ndarray
 ) -> int:  # pragma: no cover - compiled
-    """``STATE_OK``, ``STATE_NOT_FINITE`` (a NaN/inf in q, dq or f_ext) or
-    ``STATE_BEYOND_LIMIT`` (q outside ``[q_lo, q_hi]`` [rad]). The caller names the culprit."""
+    """``STATE_OK``, ``STATE_BAD_SHAPE`` (q, dq not of the limits' size, f_ext not 6),
+    ``STATE_NOT_FINITE`` (a NaN/inf in q, dq or f_ext) or ``STATE_BEYOND_LIMIT`` (q outside
+    ``[q_lo, q_hi]`` [rad]). The caller names the culprit."""
+    n = q_lo.shape[0]
+    if q.shape[0] != n or dq.shape[0] != n or f_ext.shape[0] != 6:
+        return STATE_BAD_SHAPE
     total = 0.0
     for i in range(q.shape[0]):
         total += q[i] + dq[i]
@@ -539,3 +544,56 @@ def limit_breach(
         if abs(dq[i]) > dq_max[i]:
             return LIMIT_VELOCITY
     return LIMITS_OK
+
+
+PATH_CIRCLE = 0.0
+PATH_LINE = 1.0
+# Layout of ``trapezoid_path_into``'s parameter vector.
+_TP_KIND, _TP_T_START, _TP_Q_I, _TP_Q_F, _TP_T_F, _TP_T_C, _TP_A_C, _TP_V_C = range(8)
+TRAPEZOID_PATH_SIZE = 18
+"""Length of the parameter vector: 8 profile entries, then the path's (circle: centre, x'
+and y' axes, radius; line: start point and unit direction)."""
+
+
+@_compiled(types.void(_F, _R1, _F1, _F1, _F1))
+def trapezoid_path_into(
+    t: float, params: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """A trapezoidal time law over a circle or a line, sampled at time ``t`` [s] into ``p``
+    [m], ``v`` [m/s], ``a`` [m/s^2] (base frame): the arithmetic of
+    ``TrapezoidalProfile.sample_scalar`` followed by ``CircularPath.evaluate_into`` or
+    ``RectilinearPath.evaluate_into``, in one call. ``params`` as ``TRAPEZOID_PATH_SIZE``."""
+    tau = t - params[_TP_T_START]
+    q_i, q_f, t_f = params[_TP_Q_I], params[_TP_Q_F], params[_TP_T_F]
+    t_c, a_c = params[_TP_T_C], params[_TP_A_C]
+    if tau < 0.0:
+        s, ds, dds = q_i, 0.0, 0.0
+    elif tau > t_f:
+        s, ds, dds = q_f, 0.0, 0.0
+    elif tau <= t_c:
+        s, ds, dds = q_i + 0.5 * a_c * tau * tau, a_c * tau, a_c
+    elif tau <= t_f - t_c:
+        s, ds, dds = q_i + a_c * t_c * (tau - 0.5 * t_c), params[_TP_V_C], 0.0
+    else:
+        r = t_f - tau
+        s, ds, dds = q_f - 0.5 * a_c * r * r, a_c * r, -a_c
+    if params[_TP_KIND] == PATH_CIRCLE:
+        rho = params[17]
+        k = s / rho
+        cos_k = math.cos(k)
+        sin_k = math.sin(k)
+        centripetal = ds * ds / rho
+        for i in range(3):
+            x_i = params[11 + i]
+            y_i = params[14 + i]
+            u = cos_k * x_i + sin_k * y_i  # radial unit vector
+            w = cos_k * y_i - sin_k * x_i  # tangent
+            p[i] = params[8 + i] + rho * u
+            v[i] = w * ds
+            a[i] = w * dds - u * centripetal
+    else:
+        for i in range(3):
+            d = params[11 + i]
+            p[i] = params[8 + i] + s * d
+            v[i] = d * ds
+            a[i] = d * dds

@@ -185,17 +185,34 @@ class StateChecker:
     def check(self, state: RobotState) -> None:
         """Raise :class:`InvalidStateError` naming the field if ``state`` is unusable."""
         q, dq, f = state.q, state.dq, state.f_ext
-        _check_array("q", q, N_DDQ)
-        _check_array("dq", dq, N_DDQ)
-        _check_array("f_ext", f, 6)
-        t = state.t
         try:
-            t_finite = math.isfinite(t)
+            # the compiled check takes only contiguous float64 arrays (a TypeError otherwise)
+            code = _kernels.check_state(q, dq, f, self._q_lo, self._q_hi)
+            t_finite = math.isfinite(state.t)
         except TypeError:
-            t_finite = False
+            code = _kernels.STATE_BAD_SHAPE
+            t_finite = True
+        if code == _kernels.STATE_OK and t_finite:
+            return
+        if code == _kernels.STATE_BAD_SHAPE:
+            _check_array("q", q, N_DDQ)
+            _check_array("dq", dq, N_DDQ)
+            _check_array("f_ext", f, 6)
+            try:
+                t_finite = math.isfinite(state.t)
+            except TypeError:
+                t_finite = False
         if not t_finite:
-            raise InvalidStateError("t", f"must be a finite number, got {t!r}")
-        code = _kernels.check_state(q, dq, f, self._q_lo, self._q_hi)
+            raise InvalidStateError("t", f"must be a finite number, got {state.t!r}")
+        if code == _kernels.STATE_BAD_SHAPE:
+            for name, value in (("q", q), ("dq", dq), ("f_ext", f)):
+                if type(value) is not np.ndarray:
+                    raise InvalidStateError(
+                        name, f"must be a numpy.ndarray, got {type(value).__name__}"
+                    )
+            raise InvalidStateError(  # pragma: no cover - e.g. unaligned memory
+                "q, dq, f_ext", "must be aligned, native-endian float64 arrays"
+            )
         if code == _kernels.STATE_NOT_FINITE:
             for name, value in (("q", q), ("dq", dq), ("f_ext", f)):
                 if not np.all(np.isfinite(value)):

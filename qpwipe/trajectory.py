@@ -32,6 +32,7 @@ import numpy as np
 import ruckig
 from numpy.typing import NDArray
 
+from qpwipe import _kernels
 from qpwipe._validation import finite_float, finite_vector, positive_float
 from qpwipe.errors import QpwipeError, QpwipeValueError
 from qpwipe.limits import PANDA_LIMITS, JointLimits
@@ -954,6 +955,31 @@ class RectilinearPath:
 # --------------------------------------------------------------------------------------------
 
 
+def _compiled_parameters(
+    path: ArcLengthPath, profile: TimeLaw, t_start: float
+) -> FloatArray | None:
+    """The parameter vector of :func:`qpwipe._kernels.trapezoid_path_into` for a trapezoid
+    over a circle or a line (the seed's references), None for any other combination."""
+    if type(profile) is not TrapezoidalProfile:
+        return None
+    head = [t_start, profile.q_i, profile.q_f, profile.t_f, profile.t_c,
+            profile.cruise_acceleration, profile.cruise_velocity]
+    if type(path) is CircularPath:
+        tail = [*path._c, *path._x, *path._y, path.radius]
+        kind = _kernels.PATH_CIRCLE
+    elif type(path) is RectilinearPath:
+        tail = [*path._p, *path._d, 0.0, 0.0, 0.0, 0.0]
+        kind = _kernels.PATH_LINE
+    else:
+        return None
+    params = np.array([kind, *head, *tail], dtype=np.float64)
+    if params.shape != (_kernels.TRAPEZOID_PATH_SIZE,):
+        raise RuntimeError(  # pragma: no cover - the layouts disagree
+            f"trapezoid path parameters: {params.shape} entries"
+        )
+    return params
+
+
 class PathTrajectory:
     """A Cartesian reference ``(p, v, a)`` in the base frame: a path driven by a time law.
 
@@ -979,6 +1005,7 @@ class PathTrajectory:
     """
 
     __slots__ = (
+        "_compiled",
         "_evaluate_into",
         "_profile_sample",
         "duration",
@@ -1026,6 +1053,7 @@ class PathTrajectory:
         self.t_end = self.t_start + duration
         self._profile_sample = getattr(profile, "sample_scalar", profile.sample)
         self._evaluate_into = path.evaluate_into
+        self._compiled = _compiled_parameters(path, profile, self.t_start)
 
     def sample_into(
         self, t: float, p_out: FloatArray, v_out: FloatArray, a_out: FloatArray
@@ -1036,6 +1064,10 @@ class PathTrajectory:
         with scalar float math and the components are written in place, no array is allocated.
         The output arrays are not checked.
         """
+        compiled = self._compiled
+        if compiled is not None:
+            _kernels.trapezoid_path_into(t, compiled, p_out, v_out, a_out)
+            return
         s, ds, dds = self._profile_sample(t - self.t_start)
         self._evaluate_into(s, ds, dds, p_out, v_out, a_out)
 

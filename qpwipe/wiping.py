@@ -351,6 +351,10 @@ class WipingBehaviour:
     ) -> None:
         self.controller = controller
         self.sink = make_sink(controller)
+        # the sink's per-cycle methods, bound once (the 1 kHz path)
+        self._sink_step = self.sink.step
+        self._sink_track = self.sink.track
+        self._sink_failed = self.sink.solver_failed
         self.command = controller.command
         self.board = board if board is not None else Board()
         self.config = config if config is not None else WipingConfig()
@@ -414,10 +418,6 @@ class WipingBehaviour:
             self._enter(Phase.FAULT, t)
             self.events.append((t, f"fault: {reason}"))
 
-    def _pressing_force(self, state: RobotState) -> float:
-        f, n = state.f_ext, self.normal
-        return -float(n[0] * f[0] + n[1] * f[1] + n[2] * f[2])
-
     def _check_limits(self, state: RobotState) -> str | None:
         lim = self.limits
         code = _kernels.limit_breach(state.q, state.dq, lim.q_min, lim.q_max, lim.dq_max)
@@ -444,23 +444,24 @@ class WipingBehaviour:
                 start, self.hover_point, start_R, self.wipe_rotation,
                 cfg.approach_velocity_m_s, cfg.approach_acceleration_m_s2, t,
             )
-        self.measured_force_n = self._pressing_force(state)
+        f, n = state.f_ext, self.normal
+        self.measured_force_n = -float(n[0] * f[0] + n[1] * f[1] + n[2] * f[2])
         if self.phase is not Phase.FAULT:
-            breach = self._check_limits(state)
-            if breach is not None:
-                self._fault(t, "limit breach: " + breach)
+            lim = self.limits
+            if _kernels.limit_breach(state.q, state.dq, lim.q_min, lim.q_max, lim.dq_max):
+                self._fault(t, "limit breach: " + str(self._check_limits(state)))
         if self.phase is Phase.FAULT:
             return self.sink.hold(state)
         self._update_phase(state, t)
         if self.phase is Phase.FAULT:
             return self.sink.hold(state)
-        self.sink.track(self._p, self._v, self._a, self._R, self._w, self._dw)
+        self._sink_track(self._p, self._v, self._a, self._R, self._w, self._dw)
         try:
-            tau = self.sink.step(state)
+            tau = self._sink_step(state)
         except InvalidStateError as exc:
             self._fault(t, f"state rejected: {exc}")
             raise
-        if self.sink.solver_failed():
+        if self._sink_failed():
             diag = getattr(self.controller, "diagnostics", None)
             status = diag.status.value if diag is not None else "?"
             self._fault(t, f"solver failure ({status})")
@@ -495,6 +496,9 @@ class WipingBehaviour:
                 self._wipe_path = PathTrajectory(
                     self.circle, self.wipe_profile, t + cfg.force_ramp_s
                 )
+                # Orientation and angular rates stay at these for the whole phase; the
+                # position rests on the touch point while the force ramps up.
+                self._hold(self.touch_point, self.wipe_rotation)
                 self._wipe_reference(t)
                 return
             seg.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
@@ -583,14 +587,10 @@ class WipingBehaviour:
         force = self._contact_force + smooth * (cfg.wipe_force_n - self._contact_force)
         self.desired_force_n = force
         self.sink.press(self.board_R, force)
-        if t < wipe_path.t_start:
-            # Settle on the touch point while the force ramps up.
-            self._hold(self.touch_point, self.wipe_rotation)
-        else:
+        # Before t_start the touch point set on entering WIPE holds (the path's start point);
+        # R, w and dw were set then too.
+        if t >= wipe_path.t_start:
             wipe_path.sample_into(t, self._p, self._v, self._a)
-            np.copyto(self._R, self.wipe_rotation)
-            self._w[:] = 0.0
-            self._dw[:] = 0.0
 
     @property
     def expected_duration_s(self) -> float:

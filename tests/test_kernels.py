@@ -198,3 +198,36 @@ def test_the_sink_copies_a_reference_into_the_tracking_task(robot) -> None:
                       (t.dw_ref, dw)):
         np.testing.assert_array_equal(got, want)
     assert t.has_reference
+
+
+def test_compiled_trajectory_sampling_equals_the_python_path() -> None:
+    """PathTrajectory's compiled trapezoid-over-circle/line sampling against the Python
+    profile and path code it replaces, before, during and after the motion."""
+    from qpwipe.trajectory import (
+        CircularPath,
+        PathTrajectory,
+        RectilinearPath,
+        TrapezoidalProfile,
+    )
+
+    rng = np.random.default_rng(21)
+    compiled, generic = (np.zeros(3) for _ in range(3)), (np.zeros(3) for _ in range(3))
+    cp, cv, ca = compiled
+    gp, gv, ga = generic
+    for case in range(40):
+        if case % 2:
+            path = CircularPath(rng.uniform(0.3, 0.6, 3), rng.uniform(0.02, 0.2),
+                                normal=rng.normal(size=3))
+            q_i, q_f = 0.0, path.length * rng.uniform(0.5, 3.0)
+        else:
+            path = RectilinearPath(rng.normal(size=3), rng.normal(size=3))
+            q_i, q_f = (0.0, path.length) if case % 4 else (path.length, 0.0)
+        profile = TrapezoidalProfile(q_i, q_f, rng.uniform(0.5, 5.0))
+        traj = PathTrajectory(path, profile, t_start=rng.uniform(-1.0, 1.0))
+        assert traj._compiled is not None
+        for t in rng.uniform(traj.t_start - 0.5, traj.t_end + 0.5, 50):
+            traj.sample_into(float(t), cp, cv, ca)
+            s, ds, dds = profile.sample_scalar(float(t) - traj.t_start)
+            path.evaluate_into(s, ds, dds, gp, gv, ga)
+            for got, want in ((cp, gp), (cv, gv), (ca, ga)):
+                np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
