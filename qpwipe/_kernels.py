@@ -59,6 +59,89 @@ def _compiled(signature: Any) -> Any:
     return njit(signature, cache=True, nogil=True)
 
 
+class Layout:
+    """Named arrays packed one after another in one float64 buffer.
+
+    The compiled functions take the buffer (one argument instead of one per array: each array
+    argument costs numba's dispatcher about 0.1 µs, more on cold caches) and slice it at the
+    offsets below; the Python side uses :meth:`views` of the same buffer, so both see the same
+    memory.
+
+    Args:
+        fields: ``(name, shape)`` pairs, in buffer order.
+    """
+
+    def __init__(self, *fields: tuple[str, tuple[int, ...]]) -> None:
+        self.shapes = dict(fields)
+        self.offsets: dict[str, int] = {}
+        offset = 0
+        for name, shape in fields:
+            self.offsets[name] = offset
+            offset += math.prod(shape)
+        self.size = offset
+
+    def views(self, buffer: np.ndarray) -> dict[str, np.ndarray]:
+        """The named views of ``buffer`` (a float64 array of length ``size``)."""
+        if buffer.shape != (self.size,):
+            raise ValueError(f"buffer of shape {buffer.shape}, the layout needs ({self.size},)")
+        return {
+            name: buffer[self.offsets[name]:self.offsets[name] + math.prod(shape)].reshape(shape)
+            for name, shape in self.shapes.items()
+        }
+
+
+N = 7
+"""Joints (the QP's joint accelerations)."""
+NX = N + 1
+"""QP variables: ``ddq`` and the normal force."""
+
+TERMS = Layout(
+    ("M", (N, N)), ("h", (N,)), ("g", (N,)), ("J", (6, N)), ("drift", (6,)), ("twist", (6,)),
+    ("position", (3,)), ("rotation", (3, 3)),
+)
+""":class:`~qpwipe.dynamics.DynamicsTerms`' arrays."""
+PROBLEM = Layout(
+    ("H", (NX, NX)), ("g", (NX,)), ("C", (N, NX)), ("l", (N,)), ("u", (N,)), ("lb", (NX,)),
+    ("ub", (NX,)),
+)
+"""The controller's :class:`~qpwipe.solver.QPProblem` (8 variables, 7 torque rows)."""
+WORK = Layout(
+    ("A7", (N, N)), ("b7", (N,)), ("nJ", (N,)), ("d", (N,)), ("a_des", (6,)),
+    ("R_err", (3, 3)), ("out", (3,)), ("wrench", (6,)), ("friction_force", (3,)),
+    ("residuals", (4,)), ("acc_lo", (N,)), ("acc_up", (N,)), ("tau_lo", (N,)), ("tau_up", (N,)),
+)
+"""The controller's own per-cycle arrays (fused rows, offsets, filter state, bounds)."""
+LIMITS = Layout(
+    ("limit14", (2 * N,)), ("dq_max14", (2 * N,)), ("two_a14", (2 * N,)), ("tau_max", (N,)),
+    ("max_step", (N,)),
+)
+"""The constants of the joint-acceleration and torque bounds (both sides of the former)."""
+COMMAND = Layout(("tau_total", (N,)), ("gravity", (N,)), ("tau_without_gravity", (N,)))
+"""A :class:`~qpwipe.state.TorqueCommand`'s arrays."""
+
+_T_M, _T_H, _T_G, _T_J, _T_DRIFT, _T_TWIST, _T_POS, _T_ROT = TERMS.offsets.values()
+_P_H, _P_G, _P_C, _P_L, _P_U, _P_LB, _P_UB = PROBLEM.offsets.values()
+(_W_A7, _W_B7, _W_NJ, _W_D, _W_ADES, _W_RERR, _W_OUT, _W_WRENCH, _W_FRIC, _W_RES, _W_ACC_LO,
+ _W_ACC_UP, _W_TAU_LO, _W_TAU_UP) = WORK.offsets.values()
+_L_LIMIT, _L_DQMAX, _L_TWOA, _L_TAUMAX, _L_STEP = LIMITS.offsets.values()
+_C_TOTAL, _C_GRAV, _C_NOG = COMMAND.offsets.values()
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _terms_views(terms: np.ndarray) -> tuple[np.ndarray, ...]:  # pragma: no cover - compiled
+    """The TERMS buffer's arrays: M, h, g, J, drift, twist, position, rotation."""
+    return (
+        terms[_T_M:_T_M + N * N].reshape((N, N)),
+        terms[_T_H:_T_H + N],
+        terms[_T_G:_T_G + N],
+        terms[_T_J:_T_J + 6 * N].reshape((6, N)),
+        terms[_T_DRIFT:_T_DRIFT + 6],
+        terms[_T_TWIST:_T_TWIST + 6],
+        terms[_T_POS:_T_POS + 3],
+        terms[_T_ROT:_T_ROT + 9].reshape((3, 3)),
+    )
+
+
 _SMALL_ANGLE = 1e-4
 """Below this angle [rad], log3 uses the series of theta / sin(theta)."""
 _NEAR_PI = 1e-3
@@ -142,32 +225,24 @@ def check_state(
 
 @_compiled(
     types.void(
-        # model terms at (q, dq)
-        _R2, _R1, _R1, _R2, _R1, _R1, _R1, _R2,
-        # state
-        _R1, _R1, _R1,
+        # model terms at (q, dq) (TERMS), state
+        _R1, _R1, _R1, _R1,
         # tracking task
         _R1, _R1, _R1, _R2, _R2, _R2, _R1, _R1, _RB1, _F1, _F1, _F, _F, _F, _F,
         # force task
         _B, _R1, _F1, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F,
         # posture and regularisation
         _R1, _F1, _F1, _F, _F, _F,
-        # joint-acceleration bounds
-        _R1, _R1, _R1, _F1, _F1,
-        # torque bounds
-        _R1, _R1, _R1, _F1, _F1,
+        # limits (LIMITS), the previous command without gravity
+        _R1, _R1,
         # wrench filter and friction feedforward
-        _F1, _B, _F, _F, _F, _F, _F1,
-        # QP arrays
-        _F2, _F1, _F2, _F1, _F1, _F1, _F1,
-        # fused rows, the normal row, the torque offset, scalar outputs
-        _F2, _F1, _F1, _F1, _F1, _F2, _F1,
+        _B, _F, _F, _F, _F,
+        # the QP (PROBLEM) and the controller's work arrays (WORK)
+        _F1, _F1,
     )
 )
 def assemble(
-    M: np.ndarray, h: np.ndarray, grav: np.ndarray, J: np.ndarray, drift: np.ndarray,
-    twist: np.ndarray, position: np.ndarray, rotation: np.ndarray,
-    q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
+    terms: np.ndarray, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
     p_ref: np.ndarray, vel_ref: np.ndarray, acc_ref: np.ndarray, R_ref: np.ndarray,
     S: np.ndarray, sqrt_w: np.ndarray, kp6: np.ndarray, kd6: np.ndarray, selected: np.ndarray,
     track_integral: np.ndarray, track_error: np.ndarray, ki_pos: float,
@@ -178,24 +253,45 @@ def assemble(
     force_weight: float, regularization_weight: float,
     q_ref: np.ndarray, posture_b: np.ndarray, posture_error: np.ndarray, posture_kp: float,
     posture_kd: float, posture_weight: float,
-    limit14: np.ndarray, dq_max14: np.ndarray, two_a14: np.ndarray, acc_lo: np.ndarray,
-    acc_up: np.ndarray,
-    tau_max: np.ndarray, max_step: np.ndarray, tau_d_prev: np.ndarray, tau_lo: np.ndarray,
-    tau_up: np.ndarray,
-    wrench: np.ndarray, wrench_filtered: bool, filter_alpha: float, friction_gain: float,
-    friction_max_coefficient: float, sliding_speed_m_s: float, friction_force: np.ndarray,
-    H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, up: np.ndarray,
-    lb: np.ndarray, ub: np.ndarray,
-    A7: np.ndarray, b7: np.ndarray, nJ: np.ndarray, d: np.ndarray, a_des: np.ndarray,
-    R_err: np.ndarray, out: np.ndarray,
+    limits: np.ndarray, tau_d_prev: np.ndarray,
+    wrench_filtered: bool, filter_alpha: float, friction_gain: float,
+    friction_max_coefficient: float, sliding_speed_m_s: float,
+    problem: np.ndarray, work: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """One cycle's QP ``(H, g, C, l, u, lb, ub)`` for the built-in tasks, in place.
 
     The arguments are the arrays and parameters of the controller's tasks and limits (see
-    ``Controller._build``); the integrators (``track_integral``, the wrench filter) advance
-    one period ``dt`` [s]. Scalar results go to ``out`` (``OUT_*`` indices).
+    ``Controller._build``); the integrators (``track_integral``, the wrench filter in
+    ``work``) advance one period ``dt`` [s]. Scalar results go to ``work``'s ``out``
+    (``OUT_*`` indices).
     """
-    n = 7
+    M, h, grav, J, drift, twist, position, rotation = _terms_views(terms)
+    limit14 = limits[_L_LIMIT:_L_LIMIT + 2 * N]
+    dq_max14 = limits[_L_DQMAX:_L_DQMAX + 2 * N]
+    two_a14 = limits[_L_TWOA:_L_TWOA + 2 * N]
+    tau_max = limits[_L_TAUMAX:_L_TAUMAX + N]
+    max_step = limits[_L_STEP:_L_STEP + N]
+    H = problem[_P_H:_P_H + NX * NX].reshape((NX, NX))
+    g = problem[_P_G:_P_G + NX]
+    C = problem[_P_C:_P_C + N * NX].reshape((N, NX))
+    lo = problem[_P_L:_P_L + N]
+    up = problem[_P_U:_P_U + N]
+    lb = problem[_P_LB:_P_LB + NX]
+    ub = problem[_P_UB:_P_UB + NX]
+    A7 = work[_W_A7:_W_A7 + N * N].reshape((N, N))
+    b7 = work[_W_B7:_W_B7 + N]
+    nJ = work[_W_NJ:_W_NJ + N]
+    d = work[_W_D:_W_D + N]
+    a_des = work[_W_ADES:_W_ADES + 6]
+    R_err = work[_W_RERR:_W_RERR + 9].reshape((3, 3))
+    out = work[_W_OUT:_W_OUT + OUT_SIZE]
+    wrench = work[_W_WRENCH:_W_WRENCH + 6]
+    friction_force = work[_W_FRIC:_W_FRIC + 3]
+    acc_lo = work[_W_ACC_LO:_W_ACC_LO + N]
+    acc_up = work[_W_ACC_UP:_W_ACC_UP + N]
+    tau_lo = work[_W_TAU_LO:_W_TAU_LO + N]
+    tau_up = work[_W_TAU_UP:_W_TAU_UP + N]
+    n = N
     # ---- tracking: a_des = a_ref + kp e + kd (v_ref - v) - dJ dq, base frame
     for i in range(3):
         track_error[i] = p_ref[i] - position[i]
@@ -363,26 +459,33 @@ def assemble(
 
 
 @_compiled(
-    types.void(
-        _R1, _R2, _R1, _R1, _R1, _R1, _F1, _F1, _F1, _F1,
-        _R2, _R1, _R1, _R1, _R1,
-        _B1, _B1, _B1, _B1, _F1, _F, _B, _F, _F,
-    )
+    types.void(_R1, _R1, _F1, _R1, _F1, _F1, _R1, types.Array(types.boolean, 2, "C"),
+               _F, _B, _F, _F)
 )
 def finish(
-    x: np.ndarray, C: np.ndarray, d: np.ndarray, tau_lo: np.ndarray, tau_up: np.ndarray,
-    grav: np.ndarray, tau_total: np.ndarray, gravity: np.ndarray, tau_without_gravity: np.ndarray,
-    tau_d_prev: np.ndarray,
-    A7: np.ndarray, b7: np.ndarray, posture_b: np.ndarray, lb: np.ndarray, ub: np.ndarray,
-    torque_upper_active: np.ndarray, torque_lower_active: np.ndarray,
-    acceleration_upper_active: np.ndarray, acceleration_lower_active: np.ndarray,
-    residuals: np.ndarray, tracking_weight: float, force_active: bool, force_weight: float,
-    reference_force_n: float,
+    x: np.ndarray, problem: np.ndarray, work: np.ndarray, terms: np.ndarray,
+    command: np.ndarray, tau_d_prev: np.ndarray, posture_b: np.ndarray, active: np.ndarray,
+    tracking_weight: float, force_active: bool, force_weight: float, reference_force_n: float,
 ) -> None:  # pragma: no cover - compiled
     """After a successful solve: the torque ``tau = C x + d`` clipped to its bounds [N m] into
-    the command arrays and ``tau_d_prev``, the task residuals into ``residuals``
-    ([tracking, force, posture, regularisation]) and the active-bound flags."""
-    n = 7
+    ``command`` (COMMAND) and ``tau_d_prev``, the task residuals into ``work``'s
+    ``residuals`` ([tracking, force, posture, regularisation]) and the active-bound flags
+    into ``active`` (rows: torque upper, torque lower, acceleration upper, acceleration
+    lower)."""
+    C = problem[_P_C:_P_C + N * NX].reshape((N, NX))
+    lb = problem[_P_LB:_P_LB + NX]
+    ub = problem[_P_UB:_P_UB + NX]
+    d = work[_W_D:_W_D + N]
+    A7 = work[_W_A7:_W_A7 + N * N].reshape((N, N))
+    b7 = work[_W_B7:_W_B7 + N]
+    residuals = work[_W_RES:_W_RES + 4]
+    tau_lo = work[_W_TAU_LO:_W_TAU_LO + N]
+    tau_up = work[_W_TAU_UP:_W_TAU_UP + N]
+    grav = terms[_T_G:_T_G + N]
+    tau_total = command[_C_TOTAL:_C_TOTAL + N]
+    gravity = command[_C_GRAV:_C_GRAV + N]
+    tau_without_gravity = command[_C_NOG:_C_NOG + N]
+    n = N
     tol = 1e-6
     for i in range(n):
         t = d[i]
@@ -394,10 +497,10 @@ def finish(
         gravity[i] = grav[i]
         tau_without_gravity[i] = t - grav[i]
         tau_d_prev[i] = t - grav[i]
-        torque_upper_active[i] = t >= tau_up[i] - tol
-        torque_lower_active[i] = t <= tau_lo[i] + tol
-        acceleration_upper_active[i] = x[i] >= ub[i] - tol
-        acceleration_lower_active[i] = x[i] <= lb[i] + tol
+        active[0, i] = t >= tau_up[i] - tol
+        active[1, i] = t <= tau_lo[i] + tol
+        active[2, i] = x[i] >= ub[i] - tol
+        active[3, i] = x[i] <= lb[i] + tol
     # residuals ||A x - b|| of each task, the task weight taken out
     track = 0.0
     r6 = 0.0
@@ -428,21 +531,15 @@ _A1 = types.Array(types.float64, 1, "A", readonly=True)
 _A2 = types.Array(types.float64, 2, "A", readonly=True)
 
 
-@_compiled(
-    types.void(
-        _A2, _A1, _A1, _A2, _A2, _A1, _A1, _A1, _R2, _R1, _R1,
-        _F2, _F1, _F1, _F2, _F1, _F1, _F1, _F2,
-    )
-)
+@_compiled(types.void(_A2, _A1, _A1, _A2, _A2, _A1, _A1, _A1, _R2, _R1, _R1, _F1))
 def frame_terms(
     M_upper: np.ndarray, nle: np.ndarray, grav: np.ndarray, J_world: np.ndarray,
     oR_joint: np.ndarray, op_joint: np.ndarray, v_joint: np.ndarray, a_joint: np.ndarray,
-    jR_frame: np.ndarray, jp_frame: np.ndarray, dq: np.ndarray,
-    M: np.ndarray, h: np.ndarray, g: np.ndarray, J: np.ndarray, drift: np.ndarray,
-    twist: np.ndarray, position: np.ndarray, rotation: np.ndarray,
+    jR_frame: np.ndarray, jp_frame: np.ndarray, dq: np.ndarray, terms: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """The tool terms of :class:`~qpwipe.dynamics.DynamicsTerms` from Pinocchio's data after
-    ``computeAllTerms`` (which leaves the joint kinematics at zero joint acceleration):
+    """The tool terms of :class:`~qpwipe.dynamics.DynamicsTerms` (``terms``, TERMS) from
+    Pinocchio's data after ``computeAllTerms`` (which leaves the joint kinematics at zero
+    joint acceleration):
 
     * ``M`` symmetric from its upper triangle, ``h``, ``g`` copied;
     * tool pose ``oMf = oMi * iMf`` from the parent joint's placement (``oR_joint``,
@@ -455,6 +552,7 @@ def frame_terms(
       local spatial velocity ``(v, w)`` and acceleration ``(a, alpha)``:
       ``oR (a + alpha x r + w x (v + w x r))`` and ``oR alpha``, with ``r`` = ``jp_frame``.
     """
+    M, h, g, J, drift, twist, position, rotation = _terms_views(terms)
     n = M.shape[0]
     for i in range(n):
         for j in range(i, n):

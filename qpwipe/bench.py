@@ -8,13 +8,17 @@ with qpwipe's QP controller on the MuJoCo backend, paced at 1 kHz in real time b
 compute latency of ``Controller.step`` (p50/p90/p99/p99.9/max), deadline misses (count and
 fraction) and the longest run of consecutive misses (the robot stops after 20). Settings:
 
-* ``full``: GC disabled and frozen, memory locked, pinned to one CPU, SCHED_FIFO 80;
-* ``no-rt-sched``: GC disabled and frozen, no affinity, no SCHED_FIFO, no memory lock;
-* ``no-gc``: affinity, SCHED_FIFO and memory lock, but the garbage collector left running;
-* ``off``: none of the measures.
+* ``full``: GC disabled and frozen, memory locked, pinned to one CPU, SCHED_FIFO 80, and the
+  wait before each tick slept in pieces of at most 100 µs (``LoopConfig.sleep_chunk_s``);
+* ``one-sleep``: as ``full``, but the wait slept in one piece;
+* ``no-rt-sched``: GC disabled and frozen, chunked sleeps, no affinity, no SCHED_FIFO, no
+  memory lock;
+* ``no-gc``: as ``full``, but the garbage collector left running;
+* ``off``: none of the measures (GC running, one sleep per wait).
 
 It also runs ``Controller.step`` alone at full speed on states recorded from the sim (the
-throughput ceiling of one core). With ``--backend franka`` it runs the same loop through
+throughput ceiling of one core); the states come from the WIPE phase, or from before it when
+a run is too short to reach it. With ``--backend franka`` it runs the same loop through
 ``pylibfranka`` against ``qpwipe stub`` on loopback (see ``--help``).
 
 Usage::
@@ -30,6 +34,7 @@ import math
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -86,17 +91,32 @@ def _numpy_call_ns() -> float:
     return best / n * 1e9
 
 
-def hygiene_configs() -> dict[str, RealtimeConfig]:
-    """The hygiene settings compared, by name."""
+@dataclass(frozen=True, slots=True)
+class Setting:
+    """One compared setting: the process hygiene and how the loop sleeps before a tick.
+
+    Attributes:
+        hygiene: GC, affinity, SCHED_FIFO and memory lock around the run.
+        sleep_chunk_s: ``LoopConfig.sleep_chunk_s`` [s] (None: one sleep per wait).
+    """
+
+    hygiene: RealtimeConfig
+    sleep_chunk_s: float | None = LoopConfig().sleep_chunk_s
+
+
+def hygiene_configs() -> dict[str, Setting]:
+    """The settings compared, by name (see the module docstring)."""
     cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     cpus = None if cpu is None else {cpu}
+    full = RealtimeConfig(disable_gc=True, freeze_gc=True, cpus=cpus, fifo_priority=80,
+                          lock_memory=True)
     return {
-        "full": RealtimeConfig(disable_gc=True, freeze_gc=True, cpus=cpus, fifo_priority=80,
-                               lock_memory=True),
-        "no-rt-sched": RealtimeConfig(disable_gc=True, freeze_gc=True),
-        "no-gc": RealtimeConfig(disable_gc=False, freeze_gc=False, cpus=cpus, fifo_priority=80,
-                                lock_memory=True),
-        "off": RealtimeConfig.off(),
+        "full": Setting(full),
+        "one-sleep": Setting(full, sleep_chunk_s=None),
+        "no-rt-sched": Setting(RealtimeConfig(disable_gc=True, freeze_gc=True)),
+        "no-gc": Setting(RealtimeConfig(disable_gc=False, freeze_gc=False, cpus=cpus,
+                                        fifo_priority=80, lock_memory=True)),
+        "off": Setting(RealtimeConfig.off(), sleep_chunk_s=None),
     }
 
 
@@ -107,8 +127,10 @@ def wiping_scenario(seconds: float) -> Scenario:
     return base.replace("task", laps=laps)
 
 
-def run_sim(seconds: float, hygiene: RealtimeConfig, record_states: int = 0
+def run_sim(seconds: float, setting: Setting, record_states: int = 0
             ) -> tuple[dict[str, Any], list[RobotState]]:
+    """The wiping task for ``seconds`` [s] in real time under ``setting``: the loop's summary
+    (and up to ``record_states`` states of the WIPE phase, for :func:`throughput`)."""
     scenario = wiping_scenario(seconds)
     robot = RobotModel(pad=scenario.scene.pad)
     controller = Controller(robot, scenario.controller)
@@ -118,13 +140,17 @@ def run_sim(seconds: float, hygiene: RealtimeConfig, record_states: int = 0
                   tuple(tuple(r) for r in backend.board_rotation.tolist()))
     behaviour = WipingBehaviour(controller, board, scenario.task)
     recorded: list[RobotState] = []
+    early: list[RobotState] = []  # states before WIPE, used when the run never wipes
 
     def hook(cycle: int, state: RobotState, command: Any) -> None:
         if len(recorded) < record_states and behaviour.phase.name == "WIPE":
             recorded.append(state.copy())
+        elif len(early) < record_states and not recorded:
+            early.append(state.copy())
 
     loop = ControlLoop(behaviour, backend,
-                       LoopConfig(realtime=True, hygiene=hygiene,
+                       LoopConfig(realtime=True, hygiene=setting.hygiene,
+                                  sleep_chunk_s=setting.sleep_chunk_s,
                                   capacity=int(seconds * 1000) + 100),
                        on_cycle=hook if record_states else None)
     try:
@@ -132,9 +158,11 @@ def run_sim(seconds: float, hygiene: RealtimeConfig, record_states: int = 0
     finally:
         backend.close()
     summary = report.summary(skip_first=200)
+    summary["sleep_chunk_s"] = setting.sleep_chunk_s
     summary["phase_at_end"] = behaviour.phase.name
     summary["solver_failures"] = controller.diagnostics.failures
-    return summary, recorded
+    summary["throughput_states"] = "WIPE" if recorded else "before WIPE"
+    return summary, recorded or early
 
 
 def throughput(states: list[RobotState], seconds: float = 3.0) -> dict[str, float]:

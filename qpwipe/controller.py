@@ -265,6 +265,18 @@ class Controller:
         backend.write(ctrl.command)                  # the backend picks its convention
     """
 
+    # Views of the compiled path's work buffer (see _bind_compiled_buffers)
+    _A7: NDArray[np.float64]
+    _b7: NDArray[np.float64]
+    _nJ: NDArray[np.float64]
+    _d: NDArray[np.float64]
+    _a_des: NDArray[np.float64]
+    _R_err: NDArray[np.float64]
+    _out: NDArray[np.float64]
+    _wrench: NDArray[np.float64]
+    _friction_force: NDArray[np.float64]
+    _residuals: NDArray[np.float64]
+
     def __init__(
         self,
         robot: RobotModel | None = None,
@@ -306,9 +318,6 @@ class Controller:
         self.diagnostics = StepDiagnostics(task_residuals={name: 0.0 for name in self.tasks})
         self.tau_d_prev = np.zeros(N_DDQ)
         self._limits = limits
-        self._d = np.zeros(N_DDQ)
-        self._wrench = np.zeros(6)
-        self._friction_force = np.zeros(3)
         self._wrench_filtered = False
         self._friction_gain = cfg.friction_compensation
         self._filter_alpha = (
@@ -317,17 +326,42 @@ class Controller:
             else 1.0 - math.exp(-2.0 * math.pi * cfg.wrench_filter_hz * cfg.dt)
         )
         self._state_checker = StateChecker(limits, cfg.state_limit_tolerance_rad)
-        # Fused assembly buffers: rows 0-5 tracking (weighted), row 6 the normal motion.
-        self._A7 = np.zeros((N_DDQ, N_DDQ))
-        self._b7 = np.zeros(N_DDQ)
-        self._nJ = np.zeros(N_DDQ)
         self._tmp7 = np.zeros(N_DDQ)
         self._tmp6 = np.zeros(6)
-        self._a_des = np.zeros(6)
-        self._R_err = np.zeros((3, 3))
-        self._kernel_out = np.zeros(_kernels.OUT_SIZE)
-        self._residuals = np.zeros(4)
+        self._bind_compiled_buffers()
         self._extra_tasks: list[Task] = []
+
+    def _bind_compiled_buffers(self) -> None:
+        """Lay the arrays the compiled path reads and writes out in a few buffers (see
+        :class:`qpwipe._kernels.Layout`): the controller's work arrays (fused rows 0-5
+        tracking, row 6 the normal motion; the torque offset; the wrench filter; the bounds),
+        the limits' constants, the command and the active-bound flags. The Python attributes
+        are views of these buffers."""
+        acc, trq = self.acceleration_bounds, self.torque_bounds
+        if self.problem.layout.offsets != _kernels.PROBLEM.offsets:
+            raise RuntimeError("the controller's QP does not have the compiled layout")
+        self._work = np.zeros(_kernels.WORK.size)
+        work = _kernels.WORK.views(self._work)
+        for name in ("A7", "b7", "nJ", "d", "a_des", "R_err", "out", "wrench", "friction_force",
+                     "residuals"):
+            setattr(self, f"_{name}", work[name])
+        acc.lower, acc.upper = work["acc_lo"], work["acc_up"]
+        trq.lower, trq.upper = work["tau_lo"], work["tau_up"]
+        self._limits_pack = np.concatenate(
+            [acc._limit, acc._dq_max2, acc._two_a, trq.tau_max, trq.max_step]
+        )
+        if self._limits_pack.shape != (_kernels.LIMITS.size,):
+            raise RuntimeError("the limits do not have the compiled layout")
+        self._command_buffer = np.zeros(_kernels.COMMAND.size)
+        command = _kernels.COMMAND.views(self._command_buffer)
+        self.command.tau_total = command["tau_total"]
+        self.command.gravity = command["gravity"]
+        self.command.tau_without_gravity = command["tau_without_gravity"]
+        self._active = np.zeros((4, N_DDQ), dtype=bool)
+        diag = self.diagnostics
+        diag.torque_upper_active, diag.torque_lower_active = self._active[0], self._active[1]
+        diag.acceleration_upper_active = self._active[2]
+        diag.acceleration_lower_active = self._active[3]
 
     # ----------------------------------------------------------------- configuration
     def task(self, name: str) -> Task:
@@ -428,16 +462,11 @@ class Controller:
         diag.solve_time_us = result.solve_time_us
         if result.status is SolveStatus.SOLVED:
             x = result.x
-            command, force, problem = self.command, self.force, self.problem
-            trq = self.torque_bounds
+            command, force = self.command, self.force
             _kernels.finish(
-                x, problem.C, self._d, trq.lower, trq.upper, terms.g,
-                command.tau_total, command.gravity, command.tau_without_gravity, self.tau_d_prev,
-                self._A7, self._b7, self.posture.b, problem.lb, problem.ub,
-                diag.torque_upper_active, diag.torque_lower_active,
-                diag.acceleration_upper_active, diag.acceleration_lower_active,
-                self._residuals, self.tracking.weight, force.active, force.weight,
-                force.reference_force_n,
+                x, self.problem.buffer, self._work, terms.buffer, self._command_buffer,
+                self.tau_d_prev, self.posture.b, self._active, self.tracking.weight,
+                force.active, force.weight, force.reference_force_n,
             )
             command.safe = False
             diag.safe_fallback = False
@@ -492,12 +521,10 @@ class Controller:
         path), one compiled call (:func:`qpwipe._kernels.assemble`)."""
         terms, problem, dt = self.terms, self.problem, self.dt
         tracking, force, posture = self.tracking, self.force, self.posture
-        acc, trq, cfg = self.acceleration_bounds, self.torque_bounds, self.config
-        out = self._kernel_out
+        cfg = self.config
+        out = self._out
         _kernels.assemble(
-            terms.M, terms.h, terms.g, terms.J, terms.drift, terms.twist, terms.position,
-            terms.rotation,
-            state.q, state.dq, state.f_ext,
+            terms.buffer, state.q, state.dq, state.f_ext,
             tracking.p_ref, tracking._vel_ref, tracking._acc_ref, tracking.R_ref,
             tracking.selection_rotation, tracking._sqrt_w, tracking._kp6, tracking._kd6,
             tracking._selected, tracking._integral, tracking._error, tracking.ki_pos,
@@ -507,12 +534,10 @@ class Controller:
             force.kd_normal, force.admittance_m_s_per_n, force.normal_weight, force.weight,
             self.regularization.weight,
             posture.q_ref, posture.b, posture._error, posture.kp, posture.kd, posture.weight,
-            acc._limit, acc._dq_max2, acc._two_a, acc.lower, acc.upper,
-            trq.tau_max, trq.max_step, self.tau_d_prev, trq.lower, trq.upper,
-            self._wrench, self._wrench_filtered, self._filter_alpha, self._friction_gain,
-            cfg.friction_max_coefficient, cfg.sliding_speed_m_s, self._friction_force,
-            problem.H, problem.g, problem.C, problem.l, problem.u, problem.lb, problem.ub,
-            self._A7, self._b7, self._nJ, self._d, self._a_des, self._R_err, out,
+            self._limits_pack, self.tau_d_prev,
+            self._wrench_filtered, self._filter_alpha, self._friction_gain,
+            cfg.friction_max_coefficient, cfg.sliding_speed_m_s,
+            problem.buffer, self._work,
         )
         self._wrench_filtered = True
         f_ref = float(out[_kernels.OUT_F_REF])

@@ -26,20 +26,27 @@ class DynamicsTerms:
         twist: Tool velocity [m/s; rad/s] (6,), base frame.
     """
 
+    M: NDArray[np.float64]
+    h: NDArray[np.float64]
+    g: NDArray[np.float64]
+    J: NDArray[np.float64]
+    drift: NDArray[np.float64]
+    position: NDArray[np.float64]
+    rotation: NDArray[np.float64]
+    twist: NDArray[np.float64]
+
     def __init__(self, robot: RobotModel) -> None:
         self.robot = robot
         self._model = robot.model
         self._data = robot.model.createData()
         self._tool = robot.tool_frame_id
-        n = robot.nv
-        self.M = np.zeros((n, n))
-        self.h = np.zeros(n)
-        self.g = np.zeros(n)
-        self.J = np.zeros((6, n))
-        self.drift = np.zeros(6)
-        self.position = np.zeros(3)
-        self.rotation = np.eye(3)
-        self.twist = np.zeros(6)
+        if robot.nv != _kernels.N:
+            raise ValueError(f"DynamicsTerms needs a {_kernels.N}-DoF arm, got nv={robot.nv}")
+        # All eight arrays are views of one buffer (the compiled functions take the buffer).
+        self.buffer = np.zeros(_kernels.TERMS.size)
+        for name, view in _kernels.TERMS.views(self.buffer).items():
+            setattr(self, name, view)
+        self.rotation[:] = np.eye(3)
         # Views of Pinocchio's own arrays (they keep their memory for the data's lifetime), so
         # that one compiled call computes the tool terms from them each cycle.
         data = self._data
@@ -55,9 +62,9 @@ class DynamicsTerms:
         self._op_joint = data.oMi[joint].translation
         self._v_joint = data.v[joint].vector
         self._a_joint = data.a[joint].vector
-        views = (self._M_view, self._nle_view, self._g_view, self._J_view, self._oR_joint,
-                 self._op_joint, self._v_joint, self._a_joint)
-        if any(view.flags.owndata for view in views):
+        pinocchio_views = (self._M_view, self._nle_view, self._g_view, self._J_view,
+                           self._oR_joint, self._op_joint, self._v_joint, self._a_joint)
+        if any(view.flags.owndata for view in pinocchio_views):
             raise RuntimeError(  # pragma: no cover - a Pinocchio binding that copies
                 "this Pinocchio build returns copies of its data arrays (data.M, data.oMi[i], "
                 "data.v[i]...); qpwipe needs the views that Pinocchio >= 3 returns"
@@ -71,5 +78,5 @@ class DynamicsTerms:
         _kernels.frame_terms(
             self._M_view, self._nle_view, self._g_view, self._J_view, self._oR_joint,
             self._op_joint, self._v_joint, self._a_joint, self._jR_frame, self._jp_frame, dq,
-            self.M, self.h, self.g, self.J, self.drift, self.twist, self.position, self.rotation,
+            self.buffer,
         )

@@ -62,16 +62,25 @@ class QPProblem:
         n: Number of variables. n_in: number of two-sided inequality rows.
     """
 
+    H: NDArray[np.float64]
+    g: NDArray[np.float64]
+    C: NDArray[np.float64]
+    l: NDArray[np.float64]  # noqa: E741 - the usual name of the lower bound of C x
+    u: NDArray[np.float64]
+    lb: NDArray[np.float64]
+    ub: NDArray[np.float64]
+
     def __init__(self, n: int, n_in: int) -> None:
         self.n = n
         self.n_in = n_in
-        self.H = np.zeros((n, n))
-        self.g = np.zeros(n)
-        self.C = np.zeros((n_in, n))
-        self.l = np.zeros(n_in)
-        self.u = np.zeros(n_in)
-        self.lb = np.zeros(n)
-        self.ub = np.zeros(n)
+        # All seven arrays are views of one buffer (the compiled assembly takes the buffer).
+        self.layout = _kernels.Layout(
+            ("H", (n, n)), ("g", (n,)), ("C", (n_in, n)), ("l", (n_in,)), ("u", (n_in,)),
+            ("lb", (n,)), ("ub", (n,)),
+        )
+        self.buffer = np.zeros(self.layout.size)
+        for name, view in self.layout.views(self.buffer).items():
+            setattr(self, name, view)
         self._AtA = np.zeros((n, n))
         self._Atb = np.zeros(n)
 

@@ -27,7 +27,8 @@ def print_summary(name: str, s: dict[str, Any]) -> None:
           f"{s['solver_failures']}")
     applied = s["realtime"].get("applied", {})
     refused = s["realtime"].get("refused", {})
-    print(f"  hygiene applied {sorted(applied)} refused {refused or '{}'}")
+    print(f"  hygiene applied {sorted(applied)} refused {refused or '{}'}; sleeps in pieces "
+          f"of {s.get('sleep_chunk_s')} s")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,8 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=30.0, help="length of each run [s]")
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     parser.add_argument("--configs", nargs="+", default=None,
-                        help="hygiene settings to run (default: all of full, no-rt-sched, "
-                             "no-gc, off)")
+                        help="settings to run (default: all of full, one-sleep, "
+                             "no-rt-sched, no-gc, off)")
     parser.add_argument("--backend", choices=["sim", "franka"], default="sim")
     parser.add_argument("--throughput-seconds", type=float, default=3.0)
     args = parser.parse_args(argv)
