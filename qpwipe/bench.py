@@ -8,13 +8,18 @@ with qpwipe's QP controller on the MuJoCo backend, paced at 1 kHz in real time b
 compute latency of ``Controller.step`` (p50/p90/p99/p99.9/max), deadline misses (count and
 fraction) and the longest run of consecutive misses (the robot stops after 20). Settings:
 
-* ``full``: GC disabled and frozen, memory locked, pinned to one CPU, SCHED_FIFO 80, and the
-  wait before each tick slept in pieces of at most 100 µs (``LoopConfig.sleep_chunk_s``);
-* ``one-sleep``: as ``full``, but the wait slept in one piece;
-* ``no-rt-sched``: GC disabled and frozen, chunked sleeps, no affinity, no SCHED_FIFO, no
-  memory lock;
-* ``no-gc``: as ``full``, but the garbage collector left running;
+* ``default``: what ``LoopConfig()`` and ``qpwipe wipe --realtime`` use: the garbage
+  collector disabled and frozen, and the wait before each tick slept in pieces of at most
+  100 µs (``LoopConfig.sleep_chunk_s``);
+* ``one-sleep``: as ``default``, but the wait slept in one piece;
+* ``gc-on``: as ``default``, but the garbage collector left running;
+* ``rt-sched``: ``default`` plus SCHED_FIFO 80, pinned to one CPU, memory locked;
 * ``off``: none of the measures (GC running, one sleep per wait).
+
+With ``--rounds R`` each setting runs ``R`` times for ``seconds / R``, the settings taking
+turns (in a rotating order), so that a change of the shared host's speed hits them alike; the
+rounds of a setting are merged (:func:`qpwipe.loop.merge_reports`). Each round's machine gauge
+is recorded.
 
 It also runs ``Controller.step`` alone at full speed on states recorded from the sim (the
 throughput ceiling of one core); the states come from the WIPE phase, or from before it when
@@ -23,7 +28,8 @@ a run is too short to reach it. With ``--backend franka`` it runs the same loop 
 
 Usage::
 
-    python benchmarks/loop_latency.py [--seconds 30] [--json PATH] [--configs full off ...]
+    python benchmarks/loop_latency.py [--seconds 30] [--rounds 1] [--json PATH]
+                                      [--configs default off ...]
 
 Prints the figures and writes them as JSON. It never asserts a timing.
 """
@@ -42,7 +48,8 @@ import numpy as np
 
 from qpwipe.backends.mujoco import MujocoBackend
 from qpwipe.controller import Controller
-from qpwipe.loop import ControlLoop, LoopConfig
+from qpwipe.errors import QpwipeValueError
+from qpwipe.loop import ControlLoop, LoopConfig, LoopReport, merge_reports
 from qpwipe.model import RobotModel
 from qpwipe.realtime import RealtimeConfig
 from qpwipe.scenario import Scenario
@@ -78,7 +85,7 @@ def machine_info() -> dict[str, object]:
     }
 
 
-def _numpy_call_ns() -> float:
+def _numpy_call_ns(repeat: int = 5) -> float:
     """A speed gauge of the machine at benchmark time: one 7-element ``np.add(out=)`` [ns].
 
     The controller's step is about a hundred such calls; on these shared machines this figure
@@ -87,7 +94,7 @@ def _numpy_call_ns() -> float:
 
     a, b = np.zeros(7), np.ones(7)
     n = 200_000
-    best = min(timeit.repeat(lambda: np.add(a, b, out=a), number=n, repeat=5))
+    best = min(timeit.repeat(lambda: np.add(a, b, out=a), number=n, repeat=repeat))
     return best / n * 1e9
 
 
@@ -104,18 +111,16 @@ class Setting:
     sleep_chunk_s: float | None = LoopConfig().sleep_chunk_s
 
 
-def hygiene_configs() -> dict[str, Setting]:
+def loop_settings() -> dict[str, Setting]:
     """The settings compared, by name (see the module docstring)."""
     cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     cpus = None if cpu is None else {cpu}
-    full = RealtimeConfig(disable_gc=True, freeze_gc=True, cpus=cpus, fifo_priority=80,
-                          lock_memory=True)
+    default = RealtimeConfig()
     return {
-        "full": Setting(full),
-        "one-sleep": Setting(full, sleep_chunk_s=None),
-        "no-rt-sched": Setting(RealtimeConfig(disable_gc=True, freeze_gc=True)),
-        "no-gc": Setting(RealtimeConfig(disable_gc=False, freeze_gc=False, cpus=cpus,
-                                        fifo_priority=80, lock_memory=True)),
+        "default": Setting(default),
+        "one-sleep": Setting(default, sleep_chunk_s=None),
+        "gc-on": Setting(RealtimeConfig(disable_gc=False, freeze_gc=False)),
+        "rt-sched": Setting(RealtimeConfig(cpus=cpus, fifo_priority=80, lock_memory=True)),
         "off": Setting(RealtimeConfig.off(), sleep_chunk_s=None),
     }
 
@@ -127,10 +132,21 @@ def wiping_scenario(seconds: float) -> Scenario:
     return base.replace("task", laps=laps)
 
 
-def run_sim(seconds: float, setting: Setting, record_states: int = 0
-            ) -> tuple[dict[str, Any], list[RobotState]]:
-    """The wiping task for ``seconds`` [s] in real time under ``setting``: the loop's summary
-    (and up to ``record_states`` states of the WIPE phase, for :func:`throughput`)."""
+@dataclass(slots=True)
+class SimRun:
+    """One real-time run of the wiping task (:func:`run_sim`)."""
+
+    report: LoopReport
+    phase_at_end: str
+    solver_failures: int
+    states: list[RobotState]
+    states_from: str
+    """``"WIPE"``, or ``"before WIPE"`` when the run was too short to reach it."""
+
+
+def run_sim(seconds: float, setting: Setting, record_states: int = 0) -> SimRun:
+    """The wiping task for ``seconds`` [s] in real time under ``setting``, recording up to
+    ``record_states`` states (of the WIPE phase when it gets there) for :func:`throughput`."""
     scenario = wiping_scenario(seconds)
     robot = RobotModel(pad=scenario.scene.pad)
     controller = Controller(robot, scenario.controller)
@@ -140,7 +156,7 @@ def run_sim(seconds: float, setting: Setting, record_states: int = 0
                   tuple(tuple(r) for r in backend.board_rotation.tolist()))
     behaviour = WipingBehaviour(controller, board, scenario.task)
     recorded: list[RobotState] = []
-    early: list[RobotState] = []  # states before WIPE, used when the run never wipes
+    early: list[RobotState] = []
 
     def hook(cycle: int, state: RobotState, command: Any) -> None:
         if len(recorded) < record_states and behaviour.phase.name == "WIPE":
@@ -157,12 +173,46 @@ def run_sim(seconds: float, setting: Setting, record_states: int = 0
         report = loop.run(duration_s=seconds)
     finally:
         backend.close()
-    summary = report.summary(skip_first=200)
-    summary["sleep_chunk_s"] = setting.sleep_chunk_s
-    summary["phase_at_end"] = behaviour.phase.name
-    summary["solver_failures"] = controller.diagnostics.failures
-    summary["throughput_states"] = "WIPE" if recorded else "before WIPE"
-    return summary, recorded or early
+    return SimRun(report, behaviour.phase.name, controller.diagnostics.failures,
+                  recorded or early, "WIPE" if recorded else "before WIPE")
+
+
+def run_settings(
+    seconds: float, names: list[str], rounds: int = 1, skip_first: int = 200,
+    record_states: int = 2000,
+) -> tuple[dict[str, dict[str, Any]], list[RobotState]]:
+    """Each named setting for ``seconds`` [s] in all, in ``rounds`` turns; the first
+    ``skip_first`` cycles of every run are left out of the percentiles. Returns the summaries
+    by name and the states recorded for :func:`throughput`."""
+    settings = loop_settings()
+    unknown = [name for name in names if name not in settings]
+    if unknown:
+        raise QpwipeValueError(f"unknown settings {unknown}; choose from {list(settings)}")
+    if rounds < 1 or seconds / rounds <= skip_first * 1e-3:
+        raise QpwipeValueError(
+            f"rounds must be >= 1 with seconds / rounds > {skip_first * 1e-3} s, got "
+            f"{rounds} rounds of {seconds} s"
+        )
+    runs: dict[str, list[SimRun]] = {name: [] for name in names}
+    gauges: dict[str, list[float]] = {name: [] for name in names}
+    states: list[RobotState] = []
+    for r in range(rounds):
+        for name in names[r % len(names):] + names[:r % len(names)]:
+            gauges[name].append(_numpy_call_ns(repeat=3))
+            run = run_sim(seconds / rounds, settings[name], 0 if states else record_states)
+            states = states or run.states
+            runs[name].append(run)
+    summaries: dict[str, dict[str, Any]] = {}
+    for name in names:
+        merged = merge_reports([run.report for run in runs[name]], skip_first=skip_first)
+        summary = merged.summary()
+        summary["rounds"] = rounds
+        summary["sleep_chunk_s"] = settings[name].sleep_chunk_s
+        summary["phases_at_end"] = [run.phase_at_end for run in runs[name]]
+        summary["solver_failures"] = sum(run.solver_failures for run in runs[name])
+        summary["numpy_add7_ns"] = gauges[name]
+        summaries[name] = summary
+    return summaries, states
 
 
 def throughput(states: list[RobotState], seconds: float = 3.0) -> dict[str, float]:

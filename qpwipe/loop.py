@@ -31,6 +31,7 @@ re-raised with the partial report attached as ``exc.loop_report`` (see :func:`re
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import math
@@ -337,6 +338,52 @@ class LoopReport:
             "finished": self.finished,
             "realtime": self.realtime.as_dict(),
         }
+
+
+_ARRAY_FIELDS = ("start_ns", "read_ns", "compute_ns", "write_ns", "hook_ns", "total_ns",
+                 "work_ns", "period_ns", "lateness_ns", "missed")
+
+
+def merge_reports(reports: list[LoopReport], skip_first: int = 0) -> LoopReport:
+    """Several runs' cycles as one report, e.g. settings interleaved in rounds.
+
+    The first ``skip_first`` recorded cycles of each run (its warm-up) are left out of the
+    arrays; counts (cycles, misses, late cycles, skipped ticks, hold cycles) are summed over the
+    whole runs and ``longest_miss_run`` is the longest of any run (a run never continues
+    another). ``start_ns`` runs on: each run's starts are shifted by the elapsed times of the
+    runs before it. The outcome fields (stop reason, exception, realtime status) are those of
+    the last run.
+
+    Raises:
+        QpwipeValueError: no reports, or reports with different timing parameters.
+    """
+    if not reports:
+        raise QpwipeValueError("merge_reports needs at least one report")
+    last = reports[-1]
+    for report in reports:
+        if (report.nominal_period_ns, report.budget_ns) != (last.nominal_period_ns,
+                                                            last.budget_ns):
+            raise QpwipeValueError("merge_reports: the runs have different periods or budgets")
+    arrays: dict[str, list[NDArray[Any]]] = {name: [] for name in _ARRAY_FIELDS}
+    offset = 0
+    for report in reports:
+        for name in _ARRAY_FIELDS:
+            values = getattr(report, name)[skip_first:]
+            arrays[name].append(values + offset if name == "start_ns" else values)
+        offset += report.elapsed_ns
+    merged: dict[str, Any] = {name: np.concatenate(parts) for name, parts in arrays.items()}
+    return dataclasses.replace(
+        last,
+        **merged,
+        cycles=sum(r.cycles for r in reports),
+        first_cycle=0,
+        misses=sum(r.misses for r in reports),
+        late_cycles=sum(r.late_cycles for r in reports),
+        skipped_ticks=sum(r.skipped_ticks for r in reports),
+        longest_miss_run=max(r.longest_miss_run for r in reports),
+        hold_cycles=sum(r.hold_cycles for r in reports),
+        elapsed_ns=offset,
+    )
 
 
 def report_from(exc: BaseException) -> LoopReport | None:

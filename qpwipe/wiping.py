@@ -63,6 +63,10 @@ class Phase(enum.IntEnum):
     FAULT = 6
 
 
+_WIPE = Phase.WIPE
+_FAULT = Phase.FAULT
+
+
 @dataclass(frozen=True, slots=True)
 class Board:
     """The board's surface in the base frame.
@@ -446,14 +450,14 @@ class WipingBehaviour:
             )
         f, n = state.f_ext, self.normal
         self.measured_force_n = -float(n[0] * f[0] + n[1] * f[1] + n[2] * f[2])
-        if self.phase is not Phase.FAULT:
+        if self.phase is not _FAULT:
             lim = self.limits
             if _kernels.limit_breach(state.q, state.dq, lim.q_min, lim.q_max, lim.dq_max):
                 self._fault(t, "limit breach: " + str(self._check_limits(state)))
-        if self.phase is Phase.FAULT:
+        if self.phase is _FAULT:
             return self.sink.hold(state)
         self._update_phase(state, t)
-        if self.phase is Phase.FAULT:
+        if self.phase is _FAULT:
             return self.sink.hold(state)
         self._sink_track(self._p, self._v, self._a, self._R, self._w, self._dw)
         try:
@@ -472,6 +476,9 @@ class WipingBehaviour:
         return self.sink.hold(state)
 
     def _update_phase(self, state: RobotState, t: float) -> None:
+        if self.phase is _WIPE:  # the phase of most cycles first
+            self._wipe(t)
+            return
         cfg = self.config
         seg = self._segment
         if self.phase is Phase.APPROACH:
@@ -499,32 +506,12 @@ class WipingBehaviour:
                 # Orientation and angular rates stay at these for the whole phase; the
                 # position rests on the touch point while the force ramps up.
                 self._hold(self.touch_point, self.wipe_rotation)
-                self._wipe_reference(t)
+                self._wipe(t)
                 return
             seg.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
             if t >= seg.t_end:
                 self._fault(t, "no contact: descended past the board without reaching "
                                f"{cfg.contact_threshold_n} N")
-            return
-        if self.phase is Phase.WIPE:
-            self._wipe_reference(t)
-            wipe_path = self._require(self._wipe_path)
-            ramped = t >= self._contact_time + cfg.force_ramp_s
-            if ramped and self.measured_force_n < cfg.contact_lost_threshold_n:
-                self.contact_lost_cycles += 1
-                if not self._lost:
-                    self.contact_losses += 1
-                    if self.contact_losses <= _MAX_LOSS_EVENTS:
-                        self.events.append((t, f"contact lost ({self.measured_force_n:.2f} N)"))
-                    self._lost = True
-            elif self._lost:
-                if self.contact_losses <= _MAX_LOSS_EVENTS:
-                    self.events.append((t, "contact regained"))
-                self._lost = False
-            if t >= wipe_path.t_end:
-                self._enter(Phase.RETRACT, t)
-                self._unload_start = t
-                np.copyto(self._hold_point, self._p)
             return
         if self.phase is Phase.RETRACT:
             unload_end = self._unload_start + cfg.force_ramp_s
@@ -578,10 +565,15 @@ class WipingBehaviour:
         self._w[:] = 0.0
         self._dw[:] = 0.0
 
-    def _wipe_reference(self, t: float) -> None:
+    def _wipe(self, t: float) -> None:
+        """One WIPE cycle at time ``t`` [s]: the force ramp, the path reference, the
+        contact-loss bookkeeping and the end of the phase."""
+        wipe_path = self._wipe_path
+        if wipe_path is None:
+            raise RuntimeError("WipingBehaviour: WIPE without its path (internal error)")
         cfg = self.config
-        wipe_path = self._require(self._wipe_path)
-        ramp = min(max((t - self._contact_time) / cfg.force_ramp_s, 0.0), 1.0)
+        contact_time = self._contact_time
+        ramp = min(max((t - contact_time) / cfg.force_ramp_s, 0.0), 1.0)
         # Smooth ramp (cubic) from the contact force to the wiping force.
         smooth = ramp * ramp * (3.0 - 2.0 * ramp)
         force = self._contact_force + smooth * (cfg.wipe_force_n - self._contact_force)
@@ -591,6 +583,22 @@ class WipingBehaviour:
         # R, w and dw were set then too.
         if t >= wipe_path.t_start:
             wipe_path.sample_into(t, self._p, self._v, self._a)
+        ramped = t >= contact_time + cfg.force_ramp_s
+        if ramped and self.measured_force_n < cfg.contact_lost_threshold_n:
+            self.contact_lost_cycles += 1
+            if not self._lost:
+                self.contact_losses += 1
+                if self.contact_losses <= _MAX_LOSS_EVENTS:
+                    self.events.append((t, f"contact lost ({self.measured_force_n:.2f} N)"))
+                self._lost = True
+        elif self._lost:
+            if self.contact_losses <= _MAX_LOSS_EVENTS:
+                self.events.append((t, "contact regained"))
+            self._lost = False
+        if t >= wipe_path.t_end:
+            self._enter(Phase.RETRACT, t)
+            self._unload_start = t
+            np.copyto(self._hold_point, self._p)
 
     @property
     def expected_duration_s(self) -> float:

@@ -5,27 +5,37 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from qpwipe.bench import hygiene_configs
+from qpwipe.bench import loop_settings
 from qpwipe.cli.bench import main
 
 
 def test_settings_differ_in_what_they_name() -> None:
-    settings = hygiene_configs()
-    assert list(settings) == ["full", "one-sleep", "no-rt-sched", "no-gc", "off"]
-    assert settings["full"].hygiene == settings["one-sleep"].hygiene
-    assert settings["full"].sleep_chunk_s is not None
+    from qpwipe.loop import LoopConfig
+    from qpwipe.realtime import RealtimeConfig
+
+    settings = loop_settings()
+    assert list(settings) == ["default", "one-sleep", "gc-on", "rt-sched", "off"]
+    default = settings["default"]
+    # "default" is what a LoopConfig() uses
+    assert default.hygiene == LoopConfig().hygiene == RealtimeConfig()
+    assert default.sleep_chunk_s == LoopConfig().sleep_chunk_s is not None
+    assert settings["one-sleep"].hygiene == default.hygiene
     assert settings["one-sleep"].sleep_chunk_s is None
+    assert not settings["gc-on"].hygiene.disable_gc
+    assert settings["rt-sched"].hygiene.fifo_priority == 80
     assert settings["off"].sleep_chunk_s is None and not settings["off"].hygiene.disable_gc
 
 
 def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
     out = tmp_path / "loop.json"
-    assert main(["--seconds", "1.5", "--configs", "full", "one-sleep",
+    assert main(["--seconds", "2", "--rounds", "2", "--configs", "default", "one-sleep",
                  "--throughput-seconds", "0.3", "--json", str(out)]) == 0
     results = json.loads(out.read_text())
-    assert set(results["runs"]) == {"full", "one-sleep"}
+    assert set(results["runs"]) == {"default", "one-sleep"}
     for name, run in results["runs"].items():
-        assert run["cycles"] >= 1000, name
+        # two rounds of 1 s each, their first 200 cycles left out of the percentiles
+        assert run["cycles"] == 2000 and run["summarised"] == 1600, name
+        assert len(run["numpy_add7_ns"]) == 2 and run["rounds"] == 2
         for key in ("p50", "p90", "p99", "p99.9", "max"):
             assert run["compute_us"][key] > 0.0
         assert 0 <= run["misses"] <= run["cycles"]
@@ -34,4 +44,13 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
     assert results["throughput"]["steps"] > 0
     assert results["machine"]["numpy_add7_ns"] > 0.0
     printed = capsys.readouterr().out
-    assert "[full]" in printed and "[throughput]" in printed
+    assert "[default]" in printed and "[throughput]" in printed
+
+
+def test_unknown_settings_and_too_short_rounds_are_rejected(capsys) -> None:
+    import pytest
+
+    for argv in (["--configs", "fastest"], ["--seconds", "0.5", "--rounds", "3"]):
+        with pytest.raises(SystemExit):
+            main(argv)
+        assert "error" in capsys.readouterr().err

@@ -23,6 +23,7 @@ from qpwipe.loop import (
     LoopReport,
     Pacing,
     StopReason,
+    merge_reports,
     report_from,
 )
 from qpwipe.model import RobotModel
@@ -597,3 +598,25 @@ def test_bad_arguments_are_rejected(model: RobotModel, sim: RecordingSim) -> Non
         loop.run(duration_s=-1.0)
     with pytest.raises(QpwipeValueError, match="step"):
         ControlLoop(object(), sim)  # type: ignore[arg-type]
+
+
+def test_merge_reports_joins_runs(model: RobotModel, sim: RecordingSim) -> None:
+    slow = {i: 1.5e-3 for i in range(100, 104)}
+    a = ControlLoop(GravityPD(model, slow=slow), sim, FREE).run(max_cycles=300)
+    b = ControlLoop(GravityPD(model), sim, FREE).run(max_cycles=200)
+    merged = merge_reports([a, b], skip_first=50)
+    assert merged.cycles == 500 and merged.recorded == 250 + 150
+    assert merged.misses == a.misses + b.misses >= 4
+    assert merged.longest_miss_run == max(a.longest_miss_run, b.longest_miss_run) >= 4
+    np.testing.assert_array_equal(merged.compute_ns[:250], a.compute_ns[50:])
+    np.testing.assert_array_equal(merged.compute_ns[250:], b.compute_ns[50:])
+    # starts run on across the runs
+    assert np.all(np.diff(merged.start_ns) > 0)
+    assert merged.elapsed_ns == a.elapsed_ns + b.elapsed_ns
+    assert merged.summary()["summarised"] == 400
+    with pytest.raises(QpwipeValueError, match="at least one"):
+        merge_reports([])
+    other = ControlLoop(GravityPD(model), sim, LoopConfig(realtime=False, rate_hz=500.0)
+                        ).run(max_cycles=10)
+    with pytest.raises(QpwipeValueError, match="periods"):
+        merge_reports([a, other])

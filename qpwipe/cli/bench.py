@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from qpwipe.bench import hygiene_configs, machine_info, run_sim, throughput
-from qpwipe.state import RobotState
+from qpwipe.bench import loop_settings, machine_info, run_settings, throughput
+from qpwipe.errors import QpwipeValueError
 
 
 def _fmt(block: dict[str, Any], keys: tuple[str, ...]) -> str:
@@ -17,7 +17,9 @@ def _fmt(block: dict[str, Any], keys: tuple[str, ...]) -> str:
 
 
 def print_summary(name: str, s: dict[str, Any]) -> None:
-    print(f"[{name}] {s['cycles']} cycles, {s['elapsed_s']:.1f} s")
+    gauge = s.get("numpy_add7_ns")
+    gauges = f", gauge {' '.join(f'{g:.0f}' for g in gauge)} ns" if gauge else ""
+    print(f"[{name}] {s['cycles']} cycles, {s['elapsed_s']:.1f} s{gauges}")
     print(f"  period us   {_fmt(s['period_us'], ('p50', 'p99', 'max'))}  jitter std "
           f"{s['jitter_us']['std']:.1f} max {s['jitter_us']['max_abs']:.1f}")
     print(f"  compute us  {_fmt(s['compute_us'], ('p50', 'p90', 'p99', 'p99.9', 'max'))}")
@@ -37,8 +39,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=30.0, help="length of each run [s]")
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     parser.add_argument("--configs", nargs="+", default=None,
-                        help="settings to run (default: all of full, one-sleep, "
-                             "no-rt-sched, no-gc, off)")
+                        help="settings to run (default: all of default, one-sleep, gc-on, "
+                             "rt-sched, off)")
+    parser.add_argument("--rounds", type=int, default=1,
+                        help="run the settings in this many interleaved turns")
     parser.add_argument("--backend", choices=["sim", "franka"], default="sim")
     parser.add_argument("--throughput-seconds", type=float, default=3.0)
     args = parser.parse_args(argv)
@@ -62,19 +66,16 @@ def main(argv: list[str] | None = None) -> int:
               f"max lost in a row {stub.get('max_lost_in_a_row')}; states missed by the "
               f"client {results['missed_states_at_client']}")
     else:
-        configs = hygiene_configs()
-        names = args.configs or list(configs)
-        unknown = [n for n in names if n not in configs]
-        if unknown:
-            parser.error(f"unknown --configs {unknown}; choose from {list(configs)}")
+        names = args.configs or list(loop_settings())
+        print(f"running {', '.join(names)}: {args.seconds:g} s each in {args.rounds} "
+              "interleaved round(s)", flush=True)
+        try:
+            runs, states = run_settings(args.seconds, names, rounds=args.rounds)
+        except QpwipeValueError as exc:
+            parser.error(str(exc))
         results = {"machine": machine_info(), "backend": "sim", "seconds": args.seconds,
-                   "runs": {}}
-        states: list[RobotState] = []
-        for name in names:
-            summary, recorded = run_sim(args.seconds, configs[name],
-                                        record_states=0 if states else 2000)
-            states = states or recorded
-            results["runs"][name] = summary
+                   "rounds": args.rounds, "runs": runs}
+        for name, summary in runs.items():
             print_summary(name, summary)
         if states:
             tp = throughput(states, args.throughput_seconds)
