@@ -22,11 +22,18 @@ from qpwipe.scenario import Scenario
 from qpwipe.wiping import Board, WipingBehaviour
 
 
-def run_franka_benchmark(seconds: float, hygiene: RealtimeConfig | None = None
-                         ) -> dict[str, Any]:
+def run_franka_benchmark(
+    seconds: float,
+    hygiene: RealtimeConfig | None = None,
+    sleep_chunk_s: float | None = LoopConfig().sleep_chunk_s,
+) -> dict[str, Any]:
     """Run the wiping task for ``seconds`` [s] of robot time through the stub; return the loop's
     summary, the stub's counters (round trip from state sent to command received,
-    ``control_command_success_rate``, lost commands) and the task's end phase."""
+    ``control_command_success_rate``, lost commands) and the task's end phase.
+
+    ``sleep_chunk_s`` [s] sets how both processes wait: the client's loop before each state
+    (``LoopConfig.sleep_chunk_s``) and the stub between its ticks (``sleep_chunk_us``); None
+    sleeps in one piece (the client then blocks in ``read``)."""
     base = Scenario()
     laps = max(1, math.ceil((seconds - 10.0) / base.task.lap_duration_s))
     scenario = base.replace("task", laps=laps)
@@ -36,11 +43,13 @@ def run_franka_benchmark(seconds: float, hygiene: RealtimeConfig | None = None
     board = Board((c[0], c[1], c[2]), tuple(scenario.scene.board_rotation))
     behaviour = WipingBehaviour(controller, board, scenario.task)
     aborted: str | None = None
-    with StubProcess(StubConfig(plant="mujoco")) as stub:
+    chunk_us = 0 if sleep_chunk_s is None else max(1, round(sleep_chunk_s * 1e6))
+    with StubProcess(StubConfig(plant="mujoco", sleep_chunk_us=chunk_us)) as stub:
         backend = FrankaBackend(stub.host, realtime="ignore", model=robot)
         try:
             loop = ControlLoop(behaviour, backend,
                                LoopConfig(hygiene=hygiene or RealtimeConfig(),
+                                          sleep_chunk_s=sleep_chunk_s,
                                           capacity=int(seconds * 1000) + 100))
             report: LoopReport | None = loop.run(duration_s=seconds)
         except BackendError as exc:
@@ -52,6 +61,7 @@ def run_franka_benchmark(seconds: float, hygiene: RealtimeConfig | None = None
             backend.close()
         stub_stats = stub.stats()
     summary = report.summary(skip_first=min(200, max(report.recorded - 1, 0))) if report else {}
+    summary["sleep_chunk_s"] = sleep_chunk_s
     return {
         "backend": "franka",
         "seconds": seconds,

@@ -120,11 +120,15 @@ class LoopConfig:
             possible (no sleeping). Ignored for a backend that paces itself.
         late_policy: See :class:`LatePolicy` (only the loop's own schedule uses it).
         spin_margin_s: Sleep until this long before a tick, then spin on ``perf_counter_ns`` [s].
+            With a self-paced backend and ``sleep_chunk_s`` set, the loop sleeps until this
+            long before the next state is due (one period after the last one arrived), then
+            blocks in ``read``.
         sleep_chunk_s: The wait before a tick is slept in pieces no longer than this [s]
-            (``None``: one sleep). On a virtual machine a vCPU that halts for longer than the
-            host's halt polling (typically 50-200 µs) is descheduled, and the next cycle runs
-            on cold caches and branch predictors, two to three times slower; short sleeps keep
-            it scheduled without spinning (docs/benchmarks.md has the figures).
+            (``None``: one sleep, and a self-paced backend's ``read`` blocks for the whole
+            wait). On a virtual machine a vCPU that halts for longer than the host's halt
+            polling (typically 50-200 µs) is descheduled, and the next cycle runs on cold
+            caches and branch predictors, two to three times slower; short sleeps keep it
+            scheduled without spinning (docs/benchmarks.md has the figures).
         budget_s: Work budget of one cycle, read end to write end [s]; ``None`` is the nominal
             period. A cycle whose work exceeds it, or that starts more than one period after its
             tick, is a *miss*.
@@ -667,6 +671,7 @@ class ControlLoop:
         margin_ns = timing.margin_ns
         chunk_ns = timing.chunk_ns
         chunk_s = chunk_ns * 1e-9
+        prewait = self_paced and chunk_ns != _NO_CHUNK_NS
 
         i = misses = late = skipped = run = longest = pending_skip = 0
         phase = 0
@@ -690,6 +695,16 @@ class ControlLoop:
                             sleep(ahead * 1e-9)
                         while perf() < next_tick:
                             pass
+                elif prewait and prev_release >= 0:
+                    # A robot's next state is due one period after the last one arrived; sleep
+                    # (in short pieces) to spin_margin_s before that, so that read() blocks
+                    # only briefly and the vCPU stays scheduled (see sleep_chunk_s).
+                    ahead = prev_release + period_ns - margin_ns - perf()
+                    while ahead > chunk_ns:
+                        sleep(chunk_s)
+                        ahead = prev_release + period_ns - margin_ns - perf()
+                    if ahead > 0:
+                        sleep(ahead * 1e-9)
                 phase = 1
                 t0 = perf()
                 state = read()

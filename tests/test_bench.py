@@ -54,3 +54,19 @@ def test_unknown_settings_and_too_short_rounds_are_rejected(capsys) -> None:
         with pytest.raises(SystemExit):
             main(argv)
         assert "error" in capsys.readouterr().err
+
+
+def test_franka_benchmark_through_the_stub(tmp_path: Path, capsys) -> None:
+    """The hardware-path benchmark runs end to end (pylibfranka against qpwipe stub)."""
+    import pytest
+
+    pytest.importorskip("pylibfranka")
+    out = tmp_path / "franka.json"
+    assert main(["--backend", "franka", "--seconds", "3", "--configs", "default",
+                 "--json", str(out)]) == 0
+    run = json.loads(out.read_text())["runs"]["default"]
+    assert run["backend"] == "franka" and run["loop"]["sleep_chunk_s"] == 1e-4
+    if run["aborted"] is None:  # an abort (20 lost in a row) is a result too, never a crash
+        assert run["loop"]["cycles"] >= 2900
+    assert run["stub"]["commands_in_time"] > 0
+    assert "franka via stub, default" in capsys.readouterr().out

@@ -626,7 +626,8 @@ def test_stopping_the_stub_resets_its_client(stub: RobotStub, client: RawClient)
 
 
 def test_config_toml_round_trip_and_errors(tmp_path: Path) -> None:
-    config = StubConfig(plant="pinocchio", q_start=Q_START, lost_command_limit=30, spin_us=100)
+    config = StubConfig(plant="pinocchio", q_start=Q_START, lost_command_limit=30, spin_us=100,
+                        sleep_chunk_us=0)
     path = tmp_path / "stub.toml"
     path.write_text(config.to_toml())
     assert StubConfig.from_toml(path) == config
@@ -638,6 +639,8 @@ def test_config_toml_round_trip_and_errors(tmp_path: Path) -> None:
         StubConfig(plant="gazebo")
     with pytest.raises(ConfigError, match="q_start"):
         StubConfig(q_start=(0.0,) * 6)
+    with pytest.raises(ConfigError, match="sleep_chunk_us"):
+        StubConfig(sleep_chunk_us=-1)
     path.write_text("plant = [")
     with pytest.raises(ConfigError, match="cannot read"):
         StubConfig.from_toml(path)

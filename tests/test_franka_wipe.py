@@ -1,12 +1,9 @@
 """`qpwipe wipe --backend franka` against `qpwipe stub`: the whole task over the real client.
 
 The stub runs in its own process on a free loopback address (pylibfranka holds the GIL while it
-blocks) and simulates the same MuJoCo whiteboard scene. The targets on tracking, force and
-limits are the simulation's. The looser bound: the stub's lost-command limit is raised from
-20 to 200 here, because on a shared 2-core machine two Python processes at 1 kHz (the stub's
-MuJoCo loop and the client's QP) miss runs of commands that a real robot host would not; the
-20-in-a-row rule itself is tested in tests/test_franka_stub.py. Coverage is not measured on
-this path (the robot protocol carries no ink).
+blocks) and simulates the same MuJoCo whiteboard scene, with the robot's own rule: 20 lost
+commands in a row stop the motion. The targets on tracking, force and limits are the
+simulation's. Coverage is not measured on this path (the robot protocol carries no ink).
 """
 
 from __future__ import annotations
@@ -22,18 +19,18 @@ from qpwipe.limits import PANDA_LIMITS
 
 pytest.importorskip("pylibfranka")
 
-FORCE_RMS_BOUND_N = 3.0
-"""Looser than the simulation's 1 N: a command that misses its cycle makes the stub reuse the
-last torque (as the robot does), and on these shared 2-core machines a third to a half of the
-commands miss (two Python processes at 1 kHz, see docs/benchmarks.md). The stale torques
-perturb the force loop most; tracking and the limits keep the simulation's targets."""
+FORCE_RMS_BOUND_N = 1.0
+"""The simulation's target. A command that misses its cycle makes the stub reuse the last
+torque (as the robot does); with both processes sleeping in short pieces (LoopConfig and
+StubConfig's chunked sleeps) about 0.2 % of the commands miss on these shared 2-core machines,
+and the force error measured here is 0.13 N (docs/benchmarks.md)."""
 
 
 def test_wipe_through_the_stub_meets_the_sim_targets(tmp_path, capsys) -> None:
     config = tmp_path / "scenario.toml"
     config.write_text("[task]\nlaps = 1\nlap_duration_s = 4.0\nforce_ramp_s = 0.3\n"
                       "done_hold_s = 0.2\n")
-    with StubProcess(StubConfig(plant="mujoco", lost_command_limit=200)) as stub:
+    with StubProcess(StubConfig(plant="mujoco")) as stub:
         rc = cli_main(["wipe", "--backend", "franka", "--robot-ip", stub.host,
                        "--config", str(config), "--out", str(tmp_path / "out"),
                        "--no-figures"])

@@ -379,11 +379,15 @@ def test_ring_buffer_keeps_the_latest_cycles(model: RobotModel, sim: RecordingSi
     assert report.summary()["recorded"] == 100
 
 
-def test_self_paced_backend_sets_the_rate() -> None:
+@pytest.mark.parametrize("chunk_s", [100e-6, None])
+def test_self_paced_backend_sets_the_rate(chunk_s: float | None) -> None:
+    """With chunked sleeps the loop waits for the robot's next state in short sleeps before
+    blocking in read; without, read blocks for the whole wait. Either way the robot's clock
+    sets the rate and every state is answered but those a stall made the robot drop."""
     robot = FakeRobot()
     # a 2.5 ms stall at cycle 100: the robot drops the states it produced meanwhile
     controller = Trivial(slow={100: 2.5e-3})
-    loop = ControlLoop(controller, robot, LoopConfig())
+    loop = ControlLoop(controller, robot, LoopConfig(sleep_chunk_s=chunk_s))
     assert loop.pacing is Pacing.BACKEND
     report = loop.run(max_cycles=300)
     assert report.cycles == 300 and robot.protocol_errors == 0

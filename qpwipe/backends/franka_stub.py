@@ -223,6 +223,9 @@ class StubConfig:
         lost_command_limit: Consecutive lost commands that raise
             communication_constraints_violation.
         spin_us: How long before each tick the loop stops sleeping and spins [us].
+        sleep_chunk_us: The sleep before the spin is taken in pieces of at most this [us]
+            (0: one sleep), which keeps a virtual machine's vCPU scheduled between ticks (see
+            ``qpwipe.loop.LoopConfig.sleep_chunk_s``).
         handshake_timeout_s: A new connection must send Connect within this time [s].
         message_timeout_s: A started TCP message must be complete within this time [s].
         log_level: Level of the ``qpwipe.stub`` logger when run by :func:`qpwipe.cli.stub.main`.
@@ -233,6 +236,7 @@ class StubConfig:
     joint_damping: float = 0.0
     lost_command_limit: int = 20
     spin_us: int = 250
+    sleep_chunk_us: int = 100
     handshake_timeout_s: float = 2.0
     message_timeout_s: float = 1.0
     log_level: str = "INFO"
@@ -251,6 +255,8 @@ class StubConfig:
             raise ConfigError("stub.lost_command_limit must be >= 1")
         if not 0 <= int(self.spin_us) <= 1000:
             raise ConfigError("stub.spin_us must be within [0, 1000]")
+        if not 0 <= int(self.sleep_chunk_us) <= 1000:
+            raise ConfigError("stub.sleep_chunk_us must be within [0, 1000]")
         for name in ("handshake_timeout_s", "message_timeout_s"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"stub.{name} must be > 0")
@@ -910,7 +916,8 @@ class RobotStub:
     def _run(self) -> None:
         """The 1 ms loop. Each tick ``k`` (due at ``T_k`` on an absolute schedule):
 
-        1. sleep until ``T_k - spin_us``, then spin on ``perf_counter_ns``, reading commands
+        1. sleep until ``T_k - spin_us`` (in pieces of ``sleep_chunk_us``), then spin on
+           ``perf_counter_ns``, reading commands
            as they arrive (a ``select`` wait wakes up late more often than ``sleep`` here);
         2. *prepare* state ``k`` (serve TCP, apply the command that answered state ``k - 1``
            or reuse the last torque, step the plant, encode) as soon as that command arrives,
@@ -919,6 +926,9 @@ class RobotStub:
            a Move's ``kMotionStarted`` follows the first ``kMove`` state).
         """
         spin_ns = int(self.config.spin_us) * 1000
+        chunk_us = int(self.config.sleep_chunk_us)
+        chunk_ns = chunk_us * 1000 if chunk_us > 0 else 1 << 62
+        chunk_s = chunk_ns * 1e-9
         stats = self.stats
         next_tick = time.perf_counter_ns() + _PERIOD_NS
         self._ready.set()
@@ -928,6 +938,9 @@ class RobotStub:
                 self._deadline_ns = next_tick
                 try:
                     remaining = next_tick - spin_ns - time.perf_counter_ns()
+                    while remaining > chunk_ns:
+                        time.sleep(chunk_s)
+                        remaining = next_tick - spin_ns - time.perf_counter_ns()
                     if remaining > 0:
                         time.sleep(remaining * 1e-9)
                     while time.perf_counter_ns() < next_tick:

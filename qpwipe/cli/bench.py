@@ -33,6 +33,20 @@ def print_summary(name: str, s: dict[str, Any]) -> None:
           f"of {s.get('sleep_chunk_s')} s")
 
 
+def print_franka(name: str, results: dict[str, Any]) -> None:
+    loop, stub = results["loop"], results["stub"]
+    if results["aborted"]:
+        print(f"[{name}] ABORTED: {results['aborted']}")
+    if loop.get("cycles"):
+        print_summary(name, {**loop, "solver_failures": results["solver_failures"]})
+    print(f"  stub: round trip mean {stub.get('round_trip_mean_us', 0.0):.1f} us, max "
+          f"{stub.get('round_trip_max_us', 0.0):.1f} us; commands in time "
+          f"{stub.get('commands_in_time')}, lost {stub.get('commands_lost')} (excused "
+          f"{stub.get('commands_lost_excused')}), success rate {stub.get('success_rate')}, "
+          f"max lost in a row {stub.get('max_lost_in_a_row')}; states missed by the "
+          f"client {results['missed_states_at_client']}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="qpwipe bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -40,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     parser.add_argument("--configs", nargs="+", default=None,
                         help="settings to run (default: all of default, one-sleep, gc-on, "
-                             "rt-sched, off)")
+                             "rt-sched, off; with --backend franka: default)")
     parser.add_argument("--rounds", type=int, default=1,
                         help="run the settings in this many interleaved turns")
     parser.add_argument("--backend", choices=["sim", "franka"], default="sim")
@@ -51,20 +65,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.backend == "franka":
         from qpwipe.franka_bench import run_franka_benchmark
 
-        results = run_franka_benchmark(args.seconds)
-        results["machine"] = machine_info()
-        loop, stub = results["loop"], results["stub"]
-        if results["aborted"]:
-            print(f"[franka via stub] ABORTED: {results['aborted']}")
-        if loop:
-            print_summary("franka via stub",
-                          {**loop, "solver_failures": results["solver_failures"]})
-        print(f"  stub: round trip mean {stub.get('round_trip_mean_us', 0.0):.1f} us, max "
-              f"{stub.get('round_trip_max_us', 0.0):.1f} us; commands in time "
-              f"{stub.get('commands_in_time')}, lost {stub.get('commands_lost')} (excused "
-              f"{stub.get('commands_lost_excused')}), success rate {stub.get('success_rate')}, "
-              f"max lost in a row {stub.get('max_lost_in_a_row')}; states missed by the "
-              f"client {results['missed_states_at_client']}")
+        settings = loop_settings()
+        names = args.configs or ["default"]
+        unknown = [name for name in names if name not in settings]
+        if unknown:
+            parser.error(f"unknown --configs {unknown}; choose from {list(settings)}")
+        results = {"machine": machine_info(), "backend": "franka", "seconds": args.seconds,
+                   "runs": {}}
+        for name in names:
+            setting = settings[name]
+            run = run_franka_benchmark(args.seconds, setting.hygiene, setting.sleep_chunk_s)
+            results["runs"][name] = run
+            print_franka(f"franka via stub, {name}", run)
     else:
         names = args.configs or list(loop_settings())
         print(f"running {', '.join(names)}: {args.seconds:g} s each in {args.rounds} "
