@@ -70,3 +70,32 @@ def test_franka_benchmark_through_the_stub(tmp_path: Path, capsys) -> None:
         assert run["loop"]["cycles"] >= 2900
     assert run["stub"]["commands_in_time"] > 0
     assert "franka via stub, default" in capsys.readouterr().out
+
+
+def _run_script(name: str, *args: str) -> dict:
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    out = Path(args[-1])
+    done = subprocess.run([sys.executable, str(root / "benchmarks" / name), *args],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr
+    return json.loads(out.read_text())
+
+
+def test_sleep_wake_benchmark_runs(tmp_path: Path) -> None:
+    results = _run_script("sleep_wake.py", "--cycles", "20", "--wait-us", "200",
+                          "--json", str(tmp_path / "s.json"))
+    assert list(results["results"]) == ["back-to-back", "one sleep", "pieces of 200 us",
+                                        "pieces of 100 us", "pieces of 50 us", "spin"]
+    for stats in results["results"].values():
+        assert 0.0 < stats["p50"] <= stats["max"]
+
+
+def test_step_latency_benchmark_runs(tmp_path: Path) -> None:
+    results = _run_script("step_latency.py", "--cycles", "100", "--block", "50", "--warmup",
+                          "10", "--json", str(tmp_path / "step.json"))
+    text = json.dumps(results)
+    for name in ("qpwipe", "qpsolvers-proxqp", "init-every-cycle", "impedance"):
+        assert name in text

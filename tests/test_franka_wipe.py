@@ -1,9 +1,13 @@
 """`qpwipe wipe --backend franka` against `qpwipe stub`: the whole task over the real client.
 
 The stub runs in its own process on a free loopback address (pylibfranka holds the GIL while it
-blocks) and simulates the same MuJoCo whiteboard scene, with the robot's own rule: 20 lost
-commands in a row stop the motion. The targets on tracking, force and limits are the
-simulation's. Coverage is not measured on this path (the robot protocol carries no ink).
+blocks) and simulates the same MuJoCo whiteboard scene. The targets on tracking, force and
+limits are the simulation's. One bound is looser than a robot's: the stub's lost-command limit
+is 200 here instead of 20, because one host stall of 20 ms on these shared 2-core VMs trips the
+20-cycle rule whatever the controller does (a CI run was stopped so at cycle 2 553, with 99 % of
+the commands in time otherwise); the rule itself is tested in tests/test_franka_stub.py, and
+`qpwipe bench --backend franka` runs under it. Coverage is not measured on this path (the robot
+protocol carries no ink).
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ def test_wipe_through_the_stub_meets_the_sim_targets(tmp_path, capsys) -> None:
     config = tmp_path / "scenario.toml"
     config.write_text("[task]\nlaps = 1\nlap_duration_s = 4.0\nforce_ramp_s = 0.3\n"
                       "done_hold_s = 0.2\n")
-    with StubProcess(StubConfig(plant="mujoco")) as stub:
+    with StubProcess(StubConfig(plant="mujoco", lost_command_limit=200)) as stub:
         rc = cli_main(["wipe", "--backend", "franka", "--robot-ip", stub.host,
                        "--config", str(config), "--out", str(tmp_path / "out"),
                        "--no-figures"])
