@@ -1,19 +1,27 @@
-"""The compiled 1 kHz path: the fused QP assembly and the post-solve work in one call each.
+"""The compiled 1 kHz path: each step's arithmetic in a few numba calls.
 
 :meth:`qpwipe.controller.Controller.step` used to assemble its QP with about a hundred small
 numpy calls; each costs 0.5-1 µs of interpreter and dispatch overhead on these machines, for a
-few nanoseconds of arithmetic on 7-vectors. The functions here do the same arithmetic as the
-Python task classes (``CartesianTrackingTask.fill_rows``, ``NormalForceTask.update_reference``
-and ``fill_normal_row``, ``PostureTask.fill_target``, ``JointAccelerationBounds.update``,
-``TorqueBounds.update`` and the controller's wrench filter and friction feedforward), compiled
-by numba with explicit signatures. The Python classes stay the reference:
-``Controller.build_problem_generic`` assembles the same QP through them, and the tests check
-that both agree to rounding on every cycle of a run.
+few nanoseconds of arithmetic on 7-vectors. The functions here do the same arithmetic:
 
-Every function takes only preallocated arrays and scalars and allocates nothing. The
-signatures are explicit, so each function is compiled once (or loaded from numba's on-disk
-cache) when this module is imported, never on the first control cycle; an array of the wrong
-dtype or layout is a ``TypeError`` at the call, not a silent recompilation.
+* :func:`frame_terms`: the tool's Jacobian, drift, twist and pose from Pinocchio's data
+  (:class:`~qpwipe.dynamics.DynamicsTerms`);
+* :func:`assemble`: the whole QP, as ``CartesianTrackingTask.fill_rows``,
+  ``NormalForceTask.update_reference`` and ``fill_normal_row``, ``PostureTask.fill_target``,
+  ``JointAccelerationBounds.update``, ``TorqueBounds.update`` and the controller's wrench
+  filter and friction feedforward compute it;
+* :func:`finish`: the torque, the command and the diagnostics after a solve;
+* :func:`check_state`, :func:`limit_breach`, :func:`all_finite`: the per-cycle checks;
+* :func:`trapezoid_path_into`, :func:`copy_reference`: the seed's references.
+
+The Python classes stay the reference: ``Controller.build_problem_generic`` assembles the same
+QP through them, and the tests check that both agree to rounding on every cycle of a run.
+
+Every function takes only preallocated arrays (packed in a few buffers, see :class:`Layout`)
+and scalars, and allocates nothing. The signatures are explicit, so each function is compiled
+once (or loaded from numba's on-disk cache) when this module is imported, never on the first
+control cycle; an array of the wrong dtype or layout is a ``TypeError`` at the call, not a
+silent recompilation.
 
 Frames and units are those of the Python classes: base frame, m, s, N, rad.
 """
@@ -28,7 +36,7 @@ from numba import njit, types
 
 _F1 = types.Array(types.float64, 1, "C")
 _F2 = types.Array(types.float64, 2, "C")
-_B1 = types.Array(types.boolean, 1, "C")
+_B2 = types.Array(types.boolean, 2, "C")
 # Read-only variants for inputs: they accept writable arrays too, and the read-only arrays of
 # frozen limits or of states decoded from a robot's packets.
 _R1 = types.Array(types.float64, 1, "C", readonly=True)
@@ -52,6 +60,7 @@ STATE_OK = 0
 STATE_NOT_FINITE = 1
 STATE_BEYOND_LIMIT = 2
 STATE_BAD_SHAPE = 3
+
 
 def _compiled(signature: Any) -> Any:
     """numba's ``njit`` as qpwipe uses it: compiled for ``signature`` at import (or loaded from
@@ -210,13 +219,12 @@ def check_state(
     n = q_lo.shape[0]
     if q.shape[0] != n or dq.shape[0] != n or f_ext.shape[0] != 6:
         return STATE_BAD_SHAPE
-    total = 0.0
-    for i in range(q.shape[0]):
-        total += q[i] + dq[i]
-    for i in range(f_ext.shape[0]):
-        total += f_ext[i]
-    if not math.isfinite(total):
-        return STATE_NOT_FINITE
+    for i in range(n):
+        if not (math.isfinite(q[i]) and math.isfinite(dq[i])):
+            return STATE_NOT_FINITE
+    for i in range(6):
+        if not math.isfinite(f_ext[i]):
+            return STATE_NOT_FINITE
     for i in range(q.shape[0]):
         if q[i] < q_lo[i] or q[i] > q_hi[i]:
             return STATE_BEYOND_LIMIT
@@ -459,7 +467,7 @@ def assemble(
 
 
 @_compiled(
-    types.void(_R1, _R1, _F1, _R1, _F1, _F1, _R1, types.Array(types.boolean, 2, "C"),
+    types.void(_R1, _R1, _F1, _R1, _F1, _F1, _R1, _B2,
                _F, _B, _F, _F)
 )
 def finish(

@@ -174,6 +174,8 @@ def test_state_codes(robot) -> None:
     bad = z6.copy()
     bad[4] = np.inf
     assert _kernels.check_state(q, np.zeros(7), bad, lo, hi) == _kernels.STATE_NOT_FINITE
+    huge = np.full(7, 1e308)  # finite, though their sum is not
+    assert _kernels.check_state(q, huge, z6, lo, hi) == _kernels.STATE_OK
     q2 = q.copy()
     q2[3] = hi[3] + 1e-9
     assert _kernels.check_state(q2, np.zeros(7), z6, lo, hi) == _kernels.STATE_BEYOND_LIMIT
