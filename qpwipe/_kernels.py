@@ -560,6 +560,8 @@ def frame_terms(
       local spatial velocity ``(v, w)`` and acceleration ``(a, alpha)``:
       ``oR (a + alpha x r + w x (v + w x r))`` and ``oR alpha``, with ``r`` = ``jp_frame``.
     """
+    if dq.shape[0] != N:
+        raise ValueError("dq must have shape (7,)")
     M, h, g, J, drift, twist, position, rotation = _terms_views(terms)
     n = M.shape[0]
     for i in range(n):
@@ -613,6 +615,9 @@ def copy_reference(
 ) -> None:  # pragma: no cover - compiled
     """A pose reference into a tracking task's arrays: ``vel_ref = [v; w]``,
     ``acc_ref = [a; dw]`` (base frame, m, m/s, m/s^2, rad/s, rad/s^2)."""
+    if (p.shape[0] != 3 or v.shape[0] != 3 or a.shape[0] != 3 or w.shape[0] != 3
+            or dw.shape[0] != 3 or R.shape[0] != 3 or R.shape[1] != 3):
+        raise ValueError("the reference must be p, v, a, w, dw of shape (3,) and R (3, 3)")
     for i in range(3):
         p_ref[i] = p[i]
         vel_ref[i] = v[i]
@@ -635,6 +640,7 @@ def all_finite(x: np.ndarray) -> bool:  # pragma: no cover - compiled
 LIMITS_OK = 0
 LIMIT_POSITION = 1
 LIMIT_VELOCITY = 2
+LIMITS_BAD_SHAPE = 3
 
 
 @_compiled(_I(_R1, _R1, _R1, _R1, _R1))
@@ -642,7 +648,10 @@ def limit_breach(
     q: np.ndarray, dq: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, dq_max: np.ndarray
 ) -> int:  # pragma: no cover - compiled
     """``LIMIT_POSITION`` if a joint is outside ``[q_min, q_max]`` [rad], ``LIMIT_VELOCITY``
-    if ``|dq| > dq_max`` [rad/s], else ``LIMITS_OK``."""
+    if ``|dq| > dq_max`` [rad/s], ``LIMITS_BAD_SHAPE`` if q or dq is not of the limits' size
+    (the caller's state check names it), else ``LIMITS_OK``."""
+    if q.shape[0] != q_max.shape[0] or dq.shape[0] != q_max.shape[0]:
+        return LIMITS_BAD_SHAPE
     for i in range(q.shape[0]):
         if q[i] > q_max[i] or q[i] < q_min[i]:
             return LIMIT_POSITION
@@ -669,6 +678,8 @@ def trapezoid_path_into(
     [m], ``v`` [m/s], ``a`` [m/s^2] (base frame): the arithmetic of
     ``TrapezoidalProfile.sample_scalar`` followed by ``CircularPath.evaluate_into`` or
     ``RectilinearPath.evaluate_into``, in one call. ``params`` as ``TRAPEZOID_PATH_SIZE``."""
+    if p.shape[0] != 3 or v.shape[0] != 3 or a.shape[0] != 3:
+        raise ValueError("sample_into needs output arrays of shape (3,)")
     tau = t - params[_TP_T_START]
     q_i, q_f, t_f = params[_TP_Q_I], params[_TP_Q_F], params[_TP_T_F]
     t_c, a_c = params[_TP_T_C], params[_TP_A_C]

@@ -1060,9 +1060,10 @@ class PathTrajectory:
     ) -> None:
         """Fill preallocated float64 arrays of shape (3,) with ``p`` [m], ``v`` [m/s], ``a`` [m/s²].
 
-        The hot-path variant of :meth:`sample` for the 1 kHz loop: the profile is evaluated
-        with scalar float math and the components are written in place, no array is allocated.
-        The output arrays are not checked.
+        The hot-path variant of :meth:`sample` for the 1 kHz loop: nothing is allocated. A
+        trapezoid over a circle or a line runs compiled (:mod:`qpwipe._kernels`), which raises
+        ``ValueError`` for outputs of another shape and ``TypeError`` for another dtype or a
+        non-contiguous array; other time laws and paths run as Python scalar math.
         """
         compiled = self._compiled
         if compiled is not None:

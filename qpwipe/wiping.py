@@ -422,10 +422,21 @@ class WipingBehaviour:
             self._enter(Phase.FAULT, t)
             self.events.append((t, f"fault: {reason}"))
 
+    def _breach(self, state: RobotState) -> bool:
+        """True when the state is beyond a position or velocity limit. A state the compiled
+        check cannot read (wrong dtype or shape) is left to the controller's state check,
+        which rejects it naming the field."""
+        lim = self.limits
+        try:
+            code = _kernels.limit_breach(state.q, state.dq, lim.q_min, lim.q_max, lim.dq_max)
+        except TypeError:
+            return False
+        return code == _kernels.LIMIT_POSITION or code == _kernels.LIMIT_VELOCITY
+
     def _check_limits(self, state: RobotState) -> str | None:
         lim = self.limits
         code = _kernels.limit_breach(state.q, state.dq, lim.q_min, lim.q_max, lim.dq_max)
-        if code == _kernels.LIMITS_OK:
+        if code not in (_kernels.LIMIT_POSITION, _kernels.LIMIT_VELOCITY):
             return None
         if code == _kernels.LIMIT_POSITION:
             j = int(np.argmax(np.maximum(state.q - lim.q_max, lim.q_min - state.q)))
@@ -450,10 +461,8 @@ class WipingBehaviour:
             )
         f, n = state.f_ext, self.normal
         self.measured_force_n = -float(n[0] * f[0] + n[1] * f[1] + n[2] * f[2])
-        if self.phase is not _FAULT:
-            lim = self.limits
-            if _kernels.limit_breach(state.q, state.dq, lim.q_min, lim.q_max, lim.dq_max):
-                self._fault(t, "limit breach: " + str(self._check_limits(state)))
+        if self.phase is not _FAULT and self._breach(state):
+            self._fault(t, "limit breach: " + str(self._check_limits(state)))
         if self.phase is _FAULT:
             return self.sink.hold(state)
         self._update_phase(state, t)

@@ -233,3 +233,41 @@ def test_compiled_trajectory_sampling_equals_the_python_path() -> None:
             path.evaluate_into(s, ds, dds, gp, gv, ga)
             for got, want in ((cp, gp), (cv, gv), (ca, ga)):
                 np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_compiled_calls_reject_arrays_of_the_wrong_shape(robot) -> None:
+    """The compiled functions do not check bounds; their entry points check shapes first."""
+    from qpwipe.dynamics import DynamicsTerms
+    from qpwipe.trajectory import CircularPath, PathTrajectory, TrapezoidalProfile
+
+    path = CircularPath(np.array([0.5, 0.0, 0.1]), 0.1)
+    traj = PathTrajectory(path, TrapezoidalProfile(0.0, path.length, 2.0))
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        traj.sample_into(0.5, np.zeros(2), np.zeros(3), np.zeros(3))
+    sink = QPSink(Controller(robot))
+    z3 = np.zeros(3)
+    with pytest.raises(ValueError, match="shape"):
+        sink.track(z3, z3, z3, np.eye(2), z3, z3)
+    terms = DynamicsTerms(robot)
+    with pytest.raises(ValueError, match=r"size|dq"):  # pinocchio rejects it first
+        terms.update(robot.q_home, np.zeros(6))
+    with pytest.raises(ValueError, match=r"dq must have shape \(7,\)"):
+        _kernels.frame_terms(terms._M_view, terms._nle_view, terms._g_view, terms._J_view,
+                             terms._oR_joint, terms._op_joint, terms._v_joint, terms._a_joint,
+                             terms._jR_frame, terms._jp_frame, np.zeros(6), terms.buffer)
+    lim = robot.limits
+    assert (_kernels.limit_breach(np.zeros(6), np.zeros(7), lim.q_min, lim.q_max, lim.dq_max)
+            == _kernels.LIMITS_BAD_SHAPE)
+
+
+def test_the_behaviour_faults_on_a_state_the_compiled_checks_cannot_read(robot) -> None:
+    """An int array where floats belong: the controller's check names it, the task faults."""
+    from qpwipe.wiping import Phase, WipingBehaviour
+
+    behaviour = WipingBehaviour(Controller(robot))
+    behaviour.step(RobotState.from_values(robot.q_home))
+    bad = RobotState.from_values(robot.q_home)
+    bad.q = np.zeros(7, dtype=np.int64)
+    with pytest.raises(InvalidStateError, match="float64"):
+        behaviour.step(bad)
+    assert behaviour.phase is Phase.FAULT and "state rejected" in str(behaviour.fault_reason)
