@@ -629,7 +629,7 @@ class Controller:
     def _fill_diagnostics(self, x: NDArray[np.float64]) -> None:
         """The diagnostics ``finish`` did not write: errors and the residuals by task name."""
         diag = self.diagnostics
-        np.copyto(diag.tracking_error, self.tracking._error)
+        diag.tracking_error[:] = self.tracking._error
         diag.force_error_n = float(self.force._error[0]) if self.force.active else 0.0
         r = self._residuals
         res = diag.task_residuals

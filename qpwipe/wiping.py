@@ -191,6 +191,15 @@ class ReferenceSink(Protocol):
 
     def solver_failed(self) -> bool: ...
 
+    def reference_arrays(self) -> tuple[NDArray[np.float64], ...] | None:
+        """The controller's own reference arrays ``(p, v, a, R, w, dw)``, which the behaviour
+        may write in place instead of calling :meth:`track` every cycle; None when the sink
+        needs :meth:`track`."""
+        ...
+
+
+_Arrays = tuple[NDArray[np.float64], ...]
+
 
 class QPSink:
     """Drives :class:`~qpwipe.controller.Controller`: tracking references, force task."""
@@ -228,6 +237,13 @@ class QPSink:
     def solver_failed(self) -> bool:
         return self.controller.diagnostics.safe_fallback
 
+    def reference_arrays(self) -> _Arrays | None:
+        """The tracking task's reference arrays (views: written in place, they are the
+        reference ``step`` tracks); the caller owns the reference from then on."""
+        t = self.controller.tracking
+        t.has_reference = True
+        return (t.p_ref, t.v_ref, t.a_ref, t.R_ref, t.w_ref, t.dw_ref)
+
 
 class ImpedanceSink:
     """Drives :class:`~qpwipe.impedance.ImpedanceController` the seed's way: the equilibrium
@@ -262,6 +278,10 @@ class ImpedanceSink:
 
     def solver_failed(self) -> bool:
         return False
+
+    def reference_arrays(self) -> _Arrays | None:
+        """None: the equilibrium pose is derived from the reference in :meth:`track`."""
+        return None
 
 
 def make_sink(controller: Controller | ImpedanceController) -> ReferenceSink:
@@ -388,12 +408,14 @@ class WipingBehaviour:
         self.desired_force_n = 0.0
         self.measured_force_n = 0.0
         self.done = False
-        self._p = np.zeros(3)
-        self._v = np.zeros(3)
-        self._a = np.zeros(3)
-        self._R = np.eye(3)
-        self._w = np.zeros(3)
-        self._dw = np.zeros(3)
+        # The reference of this cycle, base frame. With the QP controller these are the
+        # tracking task's own arrays (written in place, no copy per cycle).
+        arrays = self.sink.reference_arrays()
+        self._track_each_cycle = arrays is None
+        if arrays is None:
+            arrays = (np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3),
+                      np.zeros(3))
+        self._p, self._v, self._a, self._R, self._w, self._dw = arrays
         self._segment: _PoseSegment | None = None
         self._wipe_path: PathTrajectory | None = None
         self._t0 = 0.0
@@ -468,7 +490,8 @@ class WipingBehaviour:
         self._update_phase(state, t)
         if self.phase is _FAULT:
             return self.sink.hold(state)
-        self._sink_track(self._p, self._v, self._a, self._R, self._w, self._dw)
+        if self._track_each_cycle:
+            self._sink_track(self._p, self._v, self._a, self._R, self._w, self._dw)
         try:
             tau = self._sink_step(state)
         except InvalidStateError as exc:

@@ -271,3 +271,25 @@ def test_the_behaviour_faults_on_a_state_the_compiled_checks_cannot_read(robot) 
     with pytest.raises(InvalidStateError, match="float64"):
         behaviour.step(bad)
     assert behaviour.phase is Phase.FAULT and "state rejected" in str(behaviour.fault_reason)
+
+
+def test_the_behaviour_writes_the_qp_reference_in_place(robot) -> None:
+    """With the QP controller the behaviour's reference arrays are the tracking task's own (no
+    copy per cycle); with the impedance baseline they are separate and copied by track()."""
+    from qpwipe.impedance import ImpedanceController
+    from qpwipe.wiping import WipingBehaviour
+
+    ctrl = Controller(robot)
+    behaviour = WipingBehaviour(ctrl)
+    state = RobotState.from_values(robot.q_home)
+    for cycle in range(20):
+        state.t = cycle * 1e-3
+        behaviour.step(state)
+    t = ctrl.tracking
+    assert np.shares_memory(behaviour.reference_position, t.p_ref)
+    assert np.linalg.norm(t.p_ref - robot.tool_pose(robot.q_home).translation) < 0.01
+    assert np.any(t.v_ref != 0.0)  # the approach has started moving the reference
+    impedance = WipingBehaviour(ImpedanceController(robot))
+    impedance.step(state)
+    assert not np.shares_memory(impedance.reference_position,
+                                impedance.controller.position_target)
