@@ -7,6 +7,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from qpwipe import _kernels
+from qpwipe.errors import QpwipeValueError
 from qpwipe.model import RobotModel
 
 
@@ -41,7 +42,9 @@ class DynamicsTerms:
         self._data = robot.model.createData()
         self._tool = robot.tool_frame_id
         if robot.nv != _kernels.N:
-            raise ValueError(f"DynamicsTerms needs a {_kernels.N}-DoF arm, got nv={robot.nv}")
+            raise QpwipeValueError(
+                f"DynamicsTerms needs a {_kernels.N}-DoF arm, got nv={robot.nv}"
+            )
         # All eight arrays are views of one buffer (the compiled functions take the buffer).
         self.buffer = np.zeros(_kernels.TERMS.size)
         for name, view in _kernels.TERMS.views(self.buffer).items():
