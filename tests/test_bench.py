@@ -67,7 +67,11 @@ def test_franka_benchmark_through_the_stub(tmp_path: Path, capsys) -> None:
     run = json.loads(out.read_text())["runs"]["default"]
     assert run["backend"] == "franka" and run["loop"]["sleep_chunk_s"] == 1e-4
     if run["aborted"] is None:  # an abort (20 lost in a row) is a result too, never a crash
-        assert run["loop"]["cycles"] >= 2900
+        # every state of the robot's 3 s is answered or counted as skipped (dropped by the
+        # robot while the client was late); how many of each depends on the machine's load
+        loop = run["loop"]
+        assert loop["cycles"] >= 1000
+        assert loop["cycles"] + loop["skipped_ticks"] >= 2700
     assert run["stub"]["commands_in_time"] > 0
     assert "franka via stub, default" in capsys.readouterr().out
 

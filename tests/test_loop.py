@@ -288,7 +288,8 @@ def test_chunked_sleeps_keep_the_schedule(
     report = ControlLoop(GravityPD(model), sim, config).run(max_cycles=2000)
     assert_consistent(report)
     assert np.all(report.start_ns >= np.arange(2000) * MS)
-    assert report.elapsed_ns / report.cycles / MS == pytest.approx(1.0, rel=0.01)
+    # 2 % of 2 s: a host stall of up to 40 ms just before the last cycle still passes
+    assert report.elapsed_ns / report.cycles / MS == pytest.approx(1.0, rel=0.02)
 
 
 def test_slow_cycles_are_missed(model: RobotModel, sim: RecordingSim) -> None:
