@@ -4,8 +4,8 @@ The stub runs in its own process on a free loopback address (pylibfranka holds t
 blocks) and simulates the same MuJoCo whiteboard scene. The targets on tracking, force and
 limits are the simulation's. One bound is looser than a robot's: the stub's lost-command limit
 is 200 here instead of 20, because one host stall of 20 ms on these shared 2-core VMs trips the
-20-cycle rule whatever the controller does (a CI run was stopped so at cycle 2 553, with 99 % of
-the commands in time otherwise); the rule itself is tested in tests/test_franka_stub.py, and
+20-cycle rule whatever the controller does (a CI run under the real rule was stopped at cycle
+2 553, most likely so); the rule itself is tested in tests/test_franka_stub.py, and
 `qpwipe bench --backend franka` runs under it. Coverage is not measured on this path (the robot
 protocol carries no ink).
 """
