@@ -30,20 +30,17 @@ import numpy as np
 from qpwipe.bench import machine_info
 from qpwipe.controller import Controller
 from qpwipe.model import RobotModel
+from qpwipe.realtime import NO_CHUNK_NS, sleep_until
 from qpwipe.state import RobotState
 
 
 def _wait(seconds: float, chunk_s: float | None, spin: bool) -> None:
-    end = time.perf_counter() + seconds
+    end_ns = time.perf_counter_ns() + round(seconds * 1e9)
     if spin:
-        while time.perf_counter() < end:
+        while time.perf_counter_ns() < end_ns:
             pass
-        return
-    while True:
-        left = end - time.perf_counter()
-        if left <= 0.0:
-            return
-        time.sleep(left if chunk_s is None else min(chunk_s, left))
+    else:
+        sleep_until(end_ns, NO_CHUNK_NS if chunk_s is None else round(chunk_s * 1e9))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -188,31 +188,18 @@ class StateChecker:
         try:
             # the compiled check takes only contiguous float64 arrays (a TypeError otherwise)
             code = _kernels.check_state(q, dq, f, self._q_lo, self._q_hi)
-            t_finite = math.isfinite(state.t)
         except TypeError:
             code = _kernels.STATE_BAD_SHAPE
-            t_finite = True
-        if code == _kernels.STATE_OK and t_finite:
+        if code == _kernels.STATE_OK and _finite_number(state.t):
             return
         if code == _kernels.STATE_BAD_SHAPE:
-            _check_array("q", q, N_DDQ)
-            _check_array("dq", dq, N_DDQ)
-            _check_array("f_ext", f, 6)
-            try:
-                t_finite = math.isfinite(state.t)
-            except TypeError:
-                t_finite = False
-        if not t_finite:
-            raise InvalidStateError("t", f"must be a finite number, got {state.t!r}")
-        if code == _kernels.STATE_BAD_SHAPE:
-            for name, value in (("q", q), ("dq", dq), ("f_ext", f)):
-                if type(value) is not np.ndarray:
-                    raise InvalidStateError(
-                        name, f"must be a numpy.ndarray, got {type(value).__name__}"
-                    )
+            for name, value, size in (("q", q, N_DDQ), ("dq", dq, N_DDQ), ("f_ext", f, 6)):
+                _check_array(name, value, size)
             raise InvalidStateError(  # pragma: no cover - e.g. unaligned memory
                 "q, dq, f_ext", "must be aligned, native-endian float64 arrays"
             )
+        if not _finite_number(state.t):
+            raise InvalidStateError("t", f"must be a finite number, got {state.t!r}")
         if code == _kernels.STATE_NOT_FINITE:
             for name, value in (("q", q), ("dq", dq), ("f_ext", f)):
                 if not np.all(np.isfinite(value)):
@@ -227,25 +214,27 @@ class StateChecker:
             )
 
 
+def _finite_number(t: object) -> bool:
+    try:
+        return math.isfinite(t)  # type: ignore[arg-type]
+    except TypeError:
+        return False
+
+
 def _check_array(name: str, value: object, size: int) -> None:
-    """A state field must be a contiguous float64 array of shape ``(size,)``."""
-    if (
-        type(value) is not np.ndarray
-        or value.shape != (size,)
-        or value.dtype != np.float64
-        or not value.flags.c_contiguous
-    ):
-        if not isinstance(value, np.ndarray) or value.shape != (size,):
-            raise InvalidStateError(
-                name, f"must be an array of shape ({size},), got {_shape(value)}"
-            )
-        if value.dtype != np.float64:
-            raise InvalidStateError(
-                name, f"must be a float64 array, got dtype {value.dtype} "
-                "(RobotState.from_values converts)",
-            )
-        if not value.flags.c_contiguous:
-            raise InvalidStateError(name, "must be a contiguous array (a copy of a slice)")
+    """Raise naming ``name`` unless ``value`` is a plain, contiguous float64 numpy array of
+    shape ``(size,)`` (what the compiled check takes)."""
+    if not isinstance(value, np.ndarray) or value.shape != (size,):
+        raise InvalidStateError(name, f"must be an array of shape ({size},), got {_shape(value)}")
+    if value.dtype != np.float64:
+        raise InvalidStateError(
+            name, f"must be a float64 array, got dtype {value.dtype} "
+            "(RobotState.from_values converts)",
+        )
+    if not value.flags.c_contiguous:
+        raise InvalidStateError(name, "must be a contiguous array (a copy of a slice)")
+    if type(value) is not np.ndarray:
+        raise InvalidStateError(name, f"must be a numpy.ndarray, got {type(value).__name__}")
 
 
 class Controller:

@@ -50,7 +50,13 @@ from qpwipe._validation import nonnegative_float, positive_float
 from qpwipe.backends.base import Backend
 from qpwipe.controller_api import TorqueController
 from qpwipe.errors import QpwipeValueError
-from qpwipe.realtime import RealtimeConfig, RealtimeStatus, realtime_section
+from qpwipe.realtime import (
+    NO_CHUNK_NS,
+    RealtimeConfig,
+    RealtimeStatus,
+    realtime_section,
+    sleep_until,
+)
 from qpwipe.state import RobotState, TorqueCommand
 
 logger = logging.getLogger(__name__)
@@ -66,10 +72,6 @@ REPORT_ATTRIBUTE = "loop_report"
 """Name of the attribute that carries the :class:`LoopReport` on an exception the loop re-raises."""
 
 PERCENTILES = (("p50", 50.0), ("p90", 90.0), ("p99", 99.0), ("p99.9", 99.9))
-
-
-_NO_CHUNK_NS = 1 << 62
-"""``chunk_ns`` when sleeps are not chunked: longer than any wait."""
 
 
 class LatePolicy(enum.Enum):
@@ -588,7 +590,7 @@ class ControlLoop:
             ),
             margin_ns=round(config.spin_margin_s * 1e9),
             chunk_ns=(
-                _NO_CHUNK_NS if config.sleep_chunk_s is None
+                NO_CHUNK_NS if config.sleep_chunk_s is None
                 else max(1, round(config.sleep_chunk_s * 1e9))
             ),
         )
@@ -648,7 +650,6 @@ class ControlLoop:
         """The hot loop. Everything it touches per cycle is a local; it stores by index."""
         controller = self.controller
         perf = time.perf_counter_ns
-        sleep = time.sleep
         read = self.backend.read
         write = self.backend.write
         step = controller.step
@@ -670,8 +671,7 @@ class ControlLoop:
         late_threshold_ns = timing.late_threshold_ns
         margin_ns = timing.margin_ns
         chunk_ns = timing.chunk_ns
-        chunk_s = chunk_ns * 1e-9
-        prewait = self_paced and chunk_ns != _NO_CHUNK_NS
+        prewait = self_paced and chunk_ns != NO_CHUNK_NS
 
         i = misses = late = skipped = run = longest = pending_skip = 0
         phase = 0
@@ -685,26 +685,14 @@ class ControlLoop:
             while True:
                 phase = 0
                 if scheduled:
-                    now = perf()
-                    if now < next_tick:
-                        ahead = next_tick - now - margin_ns
-                        while ahead > chunk_ns:
-                            sleep(chunk_s)
-                            ahead = next_tick - perf() - margin_ns
-                        if ahead > 0:
-                            sleep(ahead * 1e-9)
-                        while perf() < next_tick:
-                            pass
+                    sleep_until(next_tick - margin_ns, chunk_ns)
+                    while perf() < next_tick:
+                        pass
                 elif prewait and prev_release >= 0:
                     # A robot's next state is due one period after the last one arrived; sleep
                     # (in short pieces) to spin_margin_s before that, so that read() blocks
                     # only briefly and the vCPU stays scheduled (see sleep_chunk_s).
-                    ahead = prev_release + period_ns - margin_ns - perf()
-                    while ahead > chunk_ns:
-                        sleep(chunk_s)
-                        ahead = prev_release + period_ns - margin_ns - perf()
-                    if ahead > 0:
-                        sleep(ahead * 1e-9)
+                    sleep_until(prev_release + period_ns - margin_ns, chunk_ns)
                 phase = 1
                 t0 = perf()
                 state = read()
@@ -903,11 +891,6 @@ class ControlLoop:
 def _wait_until(tick_ns: int, margin_ns: int, chunk_ns: int) -> None:
     """Sleep until ``margin_ns`` before ``tick_ns`` (perf_counter_ns time), in sleeps of at
     most ``chunk_ns``, then spin to it."""
-    ahead = tick_ns - time.perf_counter_ns() - margin_ns
-    while ahead > chunk_ns:
-        time.sleep(chunk_ns * 1e-9)
-        ahead = tick_ns - time.perf_counter_ns() - margin_ns
-    if ahead > 0:
-        time.sleep(ahead * 1e-9)
+    sleep_until(tick_ns - margin_ns, chunk_ns)
     while time.perf_counter_ns() < tick_ns:
         pass

@@ -123,6 +123,7 @@ from qpwipe.backends.franka_protocol import (
 )
 from qpwipe.errors import BackendError, ConfigError, QpwipeValueError
 from qpwipe.model import ARM_JOINT_NAMES, RobotModel
+from qpwipe.realtime import NO_CHUNK_NS, sleep_until
 from qpwipe.state import RobotState, TorqueCommand
 
 LOGGER = logging.getLogger("qpwipe.stub")
@@ -927,8 +928,7 @@ class RobotStub:
         """
         spin_ns = int(self.config.spin_us) * 1000
         chunk_us = int(self.config.sleep_chunk_us)
-        chunk_ns = chunk_us * 1000 if chunk_us > 0 else 1 << 62
-        chunk_s = chunk_ns * 1e-9
+        chunk_ns = chunk_us * 1000 if chunk_us > 0 else NO_CHUNK_NS
         stats = self.stats
         next_tick = time.perf_counter_ns() + _PERIOD_NS
         self._ready.set()
@@ -937,12 +937,7 @@ class RobotStub:
                 self._prepared = False
                 self._deadline_ns = next_tick
                 try:
-                    remaining = next_tick - spin_ns - time.perf_counter_ns()
-                    while remaining > chunk_ns:
-                        time.sleep(chunk_s)
-                        remaining = next_tick - spin_ns - time.perf_counter_ns()
-                    if remaining > 0:
-                        time.sleep(remaining * 1e-9)
+                    sleep_until(next_tick - spin_ns, chunk_ns)
                     while time.perf_counter_ns() < next_tick:
                         if not self._prepared:
                             self._receive_commands()
