@@ -6,22 +6,25 @@ few nanoseconds of arithmetic on 7-vectors. The functions here do the same arith
 
 * :func:`frame_terms`: the tool's Jacobian, drift, twist and pose from Pinocchio's data
   (:class:`~qpwipe.dynamics.DynamicsTerms`);
-* :func:`assemble`: the whole QP, as ``CartesianTrackingTask.fill_rows``,
-  ``NormalForceTask.update_reference`` and ``fill_normal_row``, ``PostureTask.fill_target``,
-  ``JointAccelerationBounds.update``, ``TorqueBounds.update`` and the controller's wrench
-  filter and friction feedforward compute it;
+* :func:`assemble`: the tool terms as :func:`frame_terms`, then the whole QP, as
+  ``CartesianTrackingTask.fill_rows``, ``NormalForceTask.update_reference`` and
+  ``fill_normal_row``, ``PostureTask.fill_target``, ``JointAccelerationBounds.update``,
+  ``TorqueBounds.update`` and the controller's wrench filter and friction feedforward
+  compute it;
 * :func:`finish`: the torque, the command and the diagnostics after a solve;
-* :func:`check_state`, :func:`limit_breach`, :func:`all_finite`: the per-cycle checks;
+* :func:`check_state`, :func:`limit_breach`, :func:`copy_finite`: the per-cycle checks;
 * :func:`trapezoid_path_into`, :func:`copy_reference`: the seed's references.
 
 The Python classes stay the reference: ``Controller.build_problem_generic`` assembles the same
 QP through them, and the tests check that both agree to rounding on every cycle of a run.
 
 Every function takes only preallocated arrays (packed in a few buffers, see :class:`Layout`)
-and scalars, and allocates nothing. The signatures are explicit, so each function is compiled
-once (or loaded from numba's on-disk cache) when this module is imported, never on the first
-control cycle; an array of the wrong dtype or layout is a ``TypeError`` at the call, not a
-silent recompilation.
+and scalars, and allocates nothing. The tasks' and the controller's parameters live in one of
+these buffers (:data:`PARAMS`): their float attributes are packed scalars
+(:mod:`qpwipe._packed`), so a step passes no parameter one by one. The signatures are
+explicit, so each function is compiled once (or loaded from numba's on-disk cache) when this
+module is imported, never on the first control cycle; an array of the wrong dtype or layout is
+a ``TypeError`` at the call, not a silent recompilation.
 
 Frames and units are those of the Python classes: base frame, m, s, N, rad.
 """
@@ -45,15 +48,6 @@ _RB1 = types.Array(types.boolean, 1, "C", readonly=True)
 _F = types.float64
 _B = types.boolean
 _I = types.int64
-
-# Indices of the scalar outputs of ``assemble`` (its ``out`` array).
-OUT_F_REF = 0
-"""The force PI's reference f_ref [N] (0 when the force task is inactive)."""
-OUT_FORCE_INTEGRAL = 1
-"""The force integrator's new value [N]."""
-OUT_MEASURED_FORCE = 2
-"""Measured pressing force -n^T f_ext[:3] [N]."""
-OUT_SIZE = 3
 
 # Codes of ``check_state``.
 STATE_OK = 0
@@ -106,18 +100,28 @@ NX = N + 1
 
 TERMS = Layout(
     ("M", (N, N)), ("h", (N,)), ("g", (N,)), ("J", (6, N)), ("drift", (6,)), ("twist", (6,)),
-    ("position", (3,)), ("rotation", (3, 3)),
+    ("position", (3,)), ("rotation", (3, 3)), ("frame_rotation", (3, 3)),
+    ("frame_translation", (3,)),
 )
-""":class:`~qpwipe.dynamics.DynamicsTerms`' arrays."""
+""":class:`~qpwipe.dynamics.DynamicsTerms`' arrays; the last two are constants, the tool
+frame's placement in its parent joint's frame."""
 PROBLEM = Layout(
     ("H", (NX, NX)), ("g", (NX,)), ("C", (N, NX)), ("l", (N,)), ("u", (N,)), ("lb", (NX,)),
     ("ub", (NX,)),
 )
 """The controller's :class:`~qpwipe.solver.QPProblem` (8 variables, 7 torque rows)."""
+RESULTS_NAMES = (
+    "tracking", "force", "posture", "regularization", "force_error_n", "commanded_force_n",
+)
+"""What :func:`finish` reports in WORK's ``results``: the four built-in tasks' residuals
+``||A x - b||`` (task weight taken out), the force error [N] (0 out of contact) and the QP's
+normal force f_n [N]."""
+RESULTS_SIZE = len(RESULTS_NAMES)
 WORK = Layout(
     ("A7", (N, N)), ("b7", (N,)), ("nJ", (N,)), ("d", (N,)), ("a_des", (6,)),
-    ("R_err", (3, 3)), ("out", (3,)), ("wrench", (6,)), ("friction_force", (3,)),
-    ("residuals", (4,)), ("acc_lo", (N,)), ("acc_up", (N,)), ("tau_lo", (N,)), ("tau_up", (N,)),
+    ("R_err", (3, 3)), ("wrench", (6,)), ("friction_force", (3,)),
+    ("results", (RESULTS_SIZE,)), ("acc_lo", (N,)), ("acc_up", (N,)), ("tau_lo", (N,)),
+    ("tau_up", (N,)),
 )
 """The controller's own per-cycle arrays (fused rows, offsets, filter state, bounds)."""
 LIMITS = Layout(
@@ -128,12 +132,66 @@ LIMITS = Layout(
 COMMAND = Layout(("tau_total", (N,)), ("gravity", (N,)), ("tau_without_gravity", (N,)))
 """A :class:`~qpwipe.state.TorqueCommand`'s arrays."""
 
-_T_M, _T_H, _T_G, _T_J, _T_DRIFT, _T_TWIST, _T_POS, _T_ROT = TERMS.offsets.values()
+# The packed scalars (qpwipe._packed) of the built-in tasks and of the controller, in buffer
+# order; the task classes declare these names, the kernels below read them by index.
+TASK_SCALARS = ("weight",)
+TRACKING_SCALARS = (
+    *TASK_SCALARS, "kp_pos", "kd_pos", "kp_rot", "kd_rot", "ki_pos", "integral_limit_m_s",
+)
+FORCE_SCALARS = (
+    *TASK_SCALARS, "kp_force", "ki_force", "integral_limit_n", "kd_normal", "normal_weight",
+    "max_force_n", "admittance_m_s_per_n", "desired_force_n", "active", "measured_force_n",
+    "reference_force_n", "_integral",
+)
+POSTURE_SCALARS = (*TASK_SCALARS, "kp", "kd")
+CONTROLLER_SCALARS = (
+    "dt", "_wrench_filtered", "_filter_alpha", "_friction_gain", "_friction_max_coefficient",
+    "_sliding_speed_m_s",
+)
+
+PARAMS = Layout(
+    ("tracking.scalars", (len(TRACKING_SCALARS),)), ("tracking.p_ref", (3,)),
+    ("tracking._vel_ref", (6,)), ("tracking._acc_ref", (6,)), ("tracking.R_ref", (3, 3)),
+    ("tracking.selection_rotation", (3, 3)), ("tracking._sqrt_w", (6, 1)),
+    ("tracking._kp6", (6,)), ("tracking._kd6", (6,)), ("tracking._integral", (3,)),
+    ("tracking._error", (6,)),
+    ("force.scalars", (len(FORCE_SCALARS),)), ("force.normal", (3,)), ("force._error", (2,)),
+    ("posture.scalars", (len(POSTURE_SCALARS),)), ("posture.q_ref", (N,)),
+    ("posture.b", (N,)), ("posture._error", (N,)),
+    ("regularization.scalars", (len(TASK_SCALARS),)),
+    ("controller.scalars", (len(CONTROLLER_SCALARS),)), ("controller.tau_d_prev", (N,)),
+    ("controller._limits_pack", (LIMITS.size,)),
+)
+"""Everything the assembly reads of the tasks and the controller: each field
+``"owner.attribute"`` is that attribute's storage (``scalars``: the owner's packed scalars)."""
+
+_T_M, _T_H, _T_G, _T_J, _T_DRIFT, _T_TWIST, _T_POS, _T_ROT, _T_FROT, _T_FPOS = (
+    TERMS.offsets.values()
+)
 _P_H, _P_G, _P_C, _P_L, _P_U, _P_LB, _P_UB = PROBLEM.offsets.values()
-(_W_A7, _W_B7, _W_NJ, _W_D, _W_ADES, _W_RERR, _W_OUT, _W_WRENCH, _W_FRIC, _W_RES, _W_ACC_LO,
+(_W_A7, _W_B7, _W_NJ, _W_D, _W_ADES, _W_RERR, _W_WRENCH, _W_FRIC, _W_RESULTS, _W_ACC_LO,
  _W_ACC_UP, _W_TAU_LO, _W_TAU_UP) = WORK.offsets.values()
 _L_LIMIT, _L_DQMAX, _L_TWOA, _L_TAUMAX, _L_STEP = LIMITS.offsets.values()
 _C_TOTAL, _C_GRAV, _C_NOG = COMMAND.offsets.values()
+(_Q_TS, _Q_PREF, _Q_VREF, _Q_AREF, _Q_RREF, _Q_S, _Q_SQW, _Q_KP6, _Q_KD6, _Q_TINT, _Q_TERR,
+ _Q_FS, _Q_NORMAL, _Q_FERR, _Q_PS, _Q_QREF, _Q_PB, _Q_PERR, _Q_RS, _Q_CS, _Q_TAUP,
+ _Q_LIM) = PARAMS.offsets.values()
+_TERMS_SIZE, _PARAMS_SIZE, _PROBLEM_SIZE, _WORK_SIZE, _COMMAND_SIZE = (
+    TERMS.size, PARAMS.size, PROBLEM.size, WORK.size, COMMAND.size
+)
+# scalar indices within the params buffer
+_TS = {name: _Q_TS + i for i, name in enumerate(TRACKING_SCALARS)}
+_FS = {name: _Q_FS + i for i, name in enumerate(FORCE_SCALARS)}
+_PS = {name: _Q_PS + i for i, name in enumerate(POSTURE_SCALARS)}
+_CS = {name: _Q_CS + i for i, name in enumerate(CONTROLLER_SCALARS)}
+_I_TRACK_W, _I_KI_POS, _I_TRACK_ILIM = _TS["weight"], _TS["ki_pos"], _TS["integral_limit_m_s"]
+(_I_FORCE_W, _I_KP_F, _I_KI_F, _I_F_ILIM, _I_KD_N, _I_N_W, _I_F_MAX, _I_ADM, _I_F_DES,
+ _I_F_ACTIVE, _I_F_MEAS, _I_F_REF, _I_F_INT) = (_FS[name] for name in FORCE_SCALARS)
+_I_POST_W, _I_POST_KP, _I_POST_KD = (_PS[name] for name in POSTURE_SCALARS)
+_I_REG_W = _Q_RS
+(_I_DT, _I_FILTERED, _I_ALPHA, _I_FRIC_GAIN, _I_FRIC_MU, _I_SLIDING) = (
+    _CS[name] for name in CONTROLLER_SCALARS
+)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -209,76 +267,193 @@ def log3(R: np.ndarray, out: np.ndarray) -> float:  # pragma: no cover - compile
     return log3_into(R, out, 0)
 
 
-@_compiled(_I(_R1, _R1, _R1, _R1, _R1))
+@_compiled(_I(_R1, _R1, _R1, _R1, _R1, _F))
 def check_state(
-    q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray, q_lo: np.ndarray, q_hi: np.ndarray
+    q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray, q_lo: np.ndarray, q_hi: np.ndarray,
+    t: float,
 ) -> int:  # pragma: no cover - compiled
     """``STATE_OK``, ``STATE_BAD_SHAPE`` (q, dq not of the limits' size, f_ext not 6),
-    ``STATE_NOT_FINITE`` (a NaN/inf in q, dq or f_ext) or ``STATE_BEYOND_LIMIT`` (q outside
-    ``[q_lo, q_hi]`` [rad]). The caller names the culprit."""
+    ``STATE_NOT_FINITE`` (a NaN/inf in q, dq, f_ext or the time ``t`` [s]) or
+    ``STATE_BEYOND_LIMIT`` (q outside ``[q_lo, q_hi]`` [rad]). The caller names the
+    culprit."""
     n = q_lo.shape[0]
-    if q.shape[0] != n or dq.shape[0] != n or f_ext.shape[0] != 6:
+    if q.shape[0] != n or dq.shape[0] != n or f_ext.shape[0] != 6 or q_hi.shape[0] != n:
         return STATE_BAD_SHAPE
+    if not math.isfinite(t):
+        return STATE_NOT_FINITE
     for i in range(n):
         if not (math.isfinite(q[i]) and math.isfinite(dq[i])):
             return STATE_NOT_FINITE
     for i in range(6):
         if not math.isfinite(f_ext[i]):
             return STATE_NOT_FINITE
-    for i in range(q.shape[0]):
+    for i in range(n):
         if q[i] < q_lo[i] or q[i] > q_hi[i]:
             return STATE_BEYOND_LIMIT
     return STATE_OK
 
 
-@_compiled(
-    types.void(
-        # model terms at (q, dq) (TERMS), state
-        _R1, _R1, _R1, _R1,
-        # tracking task
-        _R1, _R1, _R1, _R2, _R2, _R2, _R1, _R1, _RB1, _F1, _F1, _F, _F, _F, _F,
-        # force task
-        _B, _R1, _F1, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F, _F,
-        # posture and regularisation
-        _R1, _F1, _F1, _F, _F, _F,
-        # limits (LIMITS), the previous command without gravity
-        _R1, _R1,
-        # wrench filter and friction feedforward
-        _B, _F, _F, _F, _F,
-        # the QP (PROBLEM) and the controller's work arrays (WORK)
-        _F1, _F1,
-    )
-)
-def assemble(
-    terms: np.ndarray, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
-    p_ref: np.ndarray, vel_ref: np.ndarray, acc_ref: np.ndarray, R_ref: np.ndarray,
-    S: np.ndarray, sqrt_w: np.ndarray, kp6: np.ndarray, kd6: np.ndarray, selected: np.ndarray,
-    track_integral: np.ndarray, track_error: np.ndarray, ki_pos: float,
-    integral_limit_m_s: float, tracking_weight: float, dt: float,
-    force_active: bool, normal: np.ndarray, force_error: np.ndarray, desired_force_n: float,
-    kp_force: float, ki_force: float, force_integral: float, force_integral_limit_n: float,
-    max_force_n: float, kd_normal: float, admittance: float, normal_weight: float,
-    force_weight: float, regularization_weight: float,
-    q_ref: np.ndarray, posture_b: np.ndarray, posture_error: np.ndarray, posture_kp: float,
-    posture_kd: float, posture_weight: float,
-    limits: np.ndarray, tau_d_prev: np.ndarray,
-    wrench_filtered: bool, filter_alpha: float, friction_gain: float,
-    friction_max_coefficient: float, sliding_speed_m_s: float,
-    problem: np.ndarray, work: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """One cycle's QP ``(H, g, C, l, u, lb, ub)`` for the built-in tasks, in place.
+_A1 = types.Array(types.float64, 1, "A", readonly=True)
+_A2 = types.Array(types.float64, 2, "A", readonly=True)
+# Pinocchio's data after computeAllTerms: M (upper triangle), nle, g, the joint Jacobians
+# (WORLD), and the tool's parent joint's placement (rotation, translation) and local spatial
+# velocity and acceleration, as views of Pinocchio's memory (any layout).
+_PINOCCHIO = (_A2, _A1, _A1, _A2, _A2, _A1, _A1, _A1)
 
-    The arguments are the arrays and parameters of the controller's tasks and limits (see
-    ``Controller._build``); the integrators (``track_integral``, the wrench filter in
-    ``work``) advance one period ``dt`` [s]. Scalar results go to ``work``'s ``out``
-    (``OUT_*`` indices).
+
+@njit(cache=True, nogil=True, inline="always")
+def _frame_terms(
+    M_upper: np.ndarray, nle: np.ndarray, grav: np.ndarray, J_world: np.ndarray,
+    oR_joint: np.ndarray, op_joint: np.ndarray, v_joint: np.ndarray, a_joint: np.ndarray,
+    dq: np.ndarray, terms: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """The body of :func:`frame_terms` (inlined into :func:`assemble` too)."""
+    M, h, g, J, drift, twist, position, rotation = _terms_views(terms)
+    jR_frame = terms[_T_FROT:_T_FROT + 9].reshape((3, 3))
+    jp_frame = terms[_T_FPOS:_T_FPOS + 3]
+    n = N
+    for i in range(n):
+        for j in range(i, n):
+            M[i, j] = M_upper[i, j]
+            M[j, i] = M_upper[i, j]
+        h[i] = nle[i]
+        g[i] = grav[i]
+    for i in range(3):
+        for j in range(3):
+            rotation[i, j] = (oR_joint[i, 0] * jR_frame[0, j] + oR_joint[i, 1] * jR_frame[1, j]
+                              + oR_joint[i, 2] * jR_frame[2, j])
+        position[i] = op_joint[i] + (oR_joint[i, 0] * jp_frame[0] + oR_joint[i, 1] * jp_frame[1]
+                                     + oR_joint[i, 2] * jp_frame[2])
+    p0, p1, p2 = position[0], position[1], position[2]
+    for k in range(n):
+        w0, w1, w2 = J_world[3, k], J_world[4, k], J_world[5, k]
+        J[0, k] = J_world[0, k] + (w1 * p2 - w2 * p1)
+        J[1, k] = J_world[1, k] + (w2 * p0 - w0 * p2)
+        J[2, k] = J_world[2, k] + (w0 * p1 - w1 * p0)
+        J[3, k] = w0
+        J[4, k] = w1
+        J[5, k] = w2
+    for r in range(6):
+        s = 0.0
+        for k in range(n):
+            s += J[r, k] * dq[k]
+        twist[r] = s
+    # classical acceleration of the tool origin, in the joint frame, then rotated to the base
+    r0, r1, r2 = jp_frame[0], jp_frame[1], jp_frame[2]
+    v0, v1, v2 = v_joint[0], v_joint[1], v_joint[2]
+    w0, w1, w2 = v_joint[3], v_joint[4], v_joint[5]
+    a0, a1, a2 = a_joint[0], a_joint[1], a_joint[2]
+    al0, al1, al2 = a_joint[3], a_joint[4], a_joint[5]
+    vf0 = v0 + (w1 * r2 - w2 * r1)
+    vf1 = v1 + (w2 * r0 - w0 * r2)
+    vf2 = v2 + (w0 * r1 - w1 * r0)
+    c0 = a0 + (al1 * r2 - al2 * r1) + (w1 * vf2 - w2 * vf1)
+    c1 = a1 + (al2 * r0 - al0 * r2) + (w2 * vf0 - w0 * vf2)
+    c2 = a2 + (al0 * r1 - al1 * r0) + (w0 * vf1 - w1 * vf0)
+    for i in range(3):
+        drift[i] = oR_joint[i, 0] * c0 + oR_joint[i, 1] * c1 + oR_joint[i, 2] * c2
+        drift[3 + i] = oR_joint[i, 0] * al0 + oR_joint[i, 1] * al1 + oR_joint[i, 2] * al2
+
+
+@_compiled(types.void(*_PINOCCHIO, _R1, _F1))
+def frame_terms(
+    M_upper: np.ndarray, nle: np.ndarray, grav: np.ndarray, J_world: np.ndarray,
+    oR_joint: np.ndarray, op_joint: np.ndarray, v_joint: np.ndarray, a_joint: np.ndarray,
+    dq: np.ndarray, terms: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """The tool terms of :class:`~qpwipe.dynamics.DynamicsTerms` (``terms``, TERMS) from
+    Pinocchio's data after ``computeAllTerms`` (which leaves the joint kinematics at zero
+    joint acceleration):
+
+    * ``M`` symmetric from its upper triangle, ``h``, ``g`` copied;
+    * tool pose ``oMf = oMi * iMf`` from the parent joint's placement (``oR_joint``,
+      ``op_joint``) and the frame's fixed placement in it (TERMS' ``frame_rotation``,
+      ``frame_translation``);
+    * ``J`` at the tool origin, base-frame axes (Pinocchio's LOCAL_WORLD_ALIGNED), from the
+      joint Jacobians in the WORLD convention, whose linear part is the velocity of the point
+      at the base origin: ``J_lin[:, k] = Jw_lin[:, k] + Jw_ang[:, k] x p``;
+    * ``twist = J dq``;
+    * ``drift``, the tool's classical acceleration at zero joint acceleration, from the joint's
+      local spatial velocity ``(v, w)`` and acceleration ``(a, alpha)``:
+      ``oR (a + alpha x r + w x (v + w x r))`` and ``oR alpha``, with ``r`` the frame's
+      translation.
     """
+    if dq.shape[0] != N or terms.shape[0] != _TERMS_SIZE:
+        raise ValueError("frame_terms needs dq of shape (7,) and a TERMS buffer")
+    _frame_terms(M_upper, nle, grav, J_world, oR_joint, op_joint, v_joint, a_joint, dq, terms)
+
+
+@_compiled(types.void(_R1, _R1, _R1, *_PINOCCHIO, _F1, _F1, _F1, _F1))
+def assemble(
+    q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
+    M_upper: np.ndarray, nle: np.ndarray, grav_pin: np.ndarray, J_world: np.ndarray,
+    oR_joint: np.ndarray, op_joint: np.ndarray, v_joint: np.ndarray, a_joint: np.ndarray,
+    terms: np.ndarray, params: np.ndarray, problem: np.ndarray, work: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """One cycle's model terms and QP ``(H, g, C, l, u, lb, ub)`` for the built-in tasks.
+
+    ``q`` [rad], ``dq`` [rad/s] and ``f_ext`` [N, N m] are the checked state, the next eight
+    arguments Pinocchio's data after ``computeAllTerms(q, dq)`` (as :func:`frame_terms`). The
+    tool terms go to ``terms`` (TERMS), the QP to ``problem`` (PROBLEM), the fused rows and
+    bounds to ``work`` (WORK). ``params`` (PARAMS) holds the tasks' and the controller's
+    arrays and scalars; the integrators in it (tracking integral, force integral, wrench
+    filter) advance one period, and the force task's measured and reference forces are
+    written back to it.
+    """
+    if (q.shape[0] != N or dq.shape[0] != N or f_ext.shape[0] != 6
+            or terms.shape[0] != _TERMS_SIZE or params.shape[0] != _PARAMS_SIZE
+            or problem.shape[0] != _PROBLEM_SIZE or work.shape[0] != _WORK_SIZE):
+        raise ValueError("assemble needs q, dq (7,), f_ext (6,) and the TERMS, PARAMS, "
+                         "PROBLEM and WORK buffers")
+    _frame_terms(M_upper, nle, grav_pin, J_world, oR_joint, op_joint, v_joint, a_joint, dq,
+                 terms)
     M, h, grav, J, drift, twist, position, rotation = _terms_views(terms)
-    limit14 = limits[_L_LIMIT:_L_LIMIT + 2 * N]
-    dq_max14 = limits[_L_DQMAX:_L_DQMAX + 2 * N]
-    two_a14 = limits[_L_TWOA:_L_TWOA + 2 * N]
-    tau_max = limits[_L_TAUMAX:_L_TAUMAX + N]
-    max_step = limits[_L_STEP:_L_STEP + N]
+    # the tasks' and the controller's storage
+    p_ref = params[_Q_PREF:_Q_PREF + 3]
+    vel_ref = params[_Q_VREF:_Q_VREF + 6]
+    acc_ref = params[_Q_AREF:_Q_AREF + 6]
+    R_ref = params[_Q_RREF:_Q_RREF + 9].reshape((3, 3))
+    S = params[_Q_S:_Q_S + 9].reshape((3, 3))
+    sqrt_w = params[_Q_SQW:_Q_SQW + 6]
+    kp6 = params[_Q_KP6:_Q_KP6 + 6]
+    kd6 = params[_Q_KD6:_Q_KD6 + 6]
+    track_integral = params[_Q_TINT:_Q_TINT + 3]
+    track_error = params[_Q_TERR:_Q_TERR + 6]
+    normal = params[_Q_NORMAL:_Q_NORMAL + 3]
+    force_error = params[_Q_FERR:_Q_FERR + 2]
+    q_ref = params[_Q_QREF:_Q_QREF + N]
+    posture_b = params[_Q_PB:_Q_PB + N]
+    posture_error = params[_Q_PERR:_Q_PERR + N]
+    tau_d_prev = params[_Q_TAUP:_Q_TAUP + N]
+    limit14 = params[_Q_LIM + _L_LIMIT:_Q_LIM + _L_LIMIT + 2 * N]
+    dq_max14 = params[_Q_LIM + _L_DQMAX:_Q_LIM + _L_DQMAX + 2 * N]
+    two_a14 = params[_Q_LIM + _L_TWOA:_Q_LIM + _L_TWOA + 2 * N]
+    tau_max = params[_Q_LIM + _L_TAUMAX:_Q_LIM + _L_TAUMAX + N]
+    max_step = params[_Q_LIM + _L_STEP:_Q_LIM + _L_STEP + N]
+    tracking_weight = params[_I_TRACK_W]
+    ki_pos = params[_I_KI_POS]
+    integral_limit_m_s = params[_I_TRACK_ILIM]
+    force_active = params[_I_F_ACTIVE] != 0.0
+    force_weight = params[_I_FORCE_W]
+    desired_force_n = params[_I_F_DES]
+    kp_force = params[_I_KP_F]
+    ki_force = params[_I_KI_F]
+    force_integral = params[_I_F_INT]
+    force_integral_limit_n = params[_I_F_ILIM]
+    max_force_n = params[_I_F_MAX]
+    kd_normal = params[_I_KD_N]
+    admittance = params[_I_ADM]
+    normal_weight = params[_I_N_W]
+    posture_weight = params[_I_POST_W]
+    posture_kp = params[_I_POST_KP]
+    posture_kd = params[_I_POST_KD]
+    regularization_weight = params[_I_REG_W]
+    dt = params[_I_DT]
+    wrench_filtered = params[_I_FILTERED] != 0.0
+    filter_alpha = params[_I_ALPHA]
+    friction_gain = params[_I_FRIC_GAIN]
+    friction_max_coefficient = params[_I_FRIC_MU]
+    sliding_speed_m_s = params[_I_SLIDING]
     H = problem[_P_H:_P_H + NX * NX].reshape((NX, NX))
     g = problem[_P_G:_P_G + NX]
     C = problem[_P_C:_P_C + N * NX].reshape((N, NX))
@@ -292,7 +467,6 @@ def assemble(
     d = work[_W_D:_W_D + N]
     a_des = work[_W_ADES:_W_ADES + 6]
     R_err = work[_W_RERR:_W_RERR + 9].reshape((3, 3))
-    out = work[_W_OUT:_W_OUT + OUT_SIZE]
     wrench = work[_W_WRENCH:_W_WRENCH + 6]
     friction_force = work[_W_FRIC:_W_FRIC + 3]
     acc_lo = work[_W_ACC_LO:_W_ACC_LO + N]
@@ -313,9 +487,9 @@ def assemble(
         a_des[i] = (acc_ref[i] + kp6[i] * track_error[i] + kd6[i] * (vel_ref[i] - twist[i])
                     - drift[i])
     if ki_pos > 0.0:
-        # integral in the selection frame, on the selected linear axes only
+        # integral in the selection frame, on the selected (weight > 0) linear axes only
         for i in range(3):
-            if selected[i]:
+            if sqrt_w[i] > 0.0:
                 e_i = S[0, i] * track_error[0] + S[1, i] * track_error[1] + S[2, i] * track_error[2]
                 v = track_integral[i] + ki_pos * dt * e_i
                 track_integral[i] = min(max(v, -integral_limit_m_s), integral_limit_m_s)
@@ -327,12 +501,12 @@ def assemble(
                          + S[i, 2] * track_integral[2])
     root_t = math.sqrt(tracking_weight)
     for i in range(3):
-        w_i = sqrt_w[i, 0] * root_t
+        w_i = sqrt_w[i] * root_t
         for k in range(n):
             A7[i, k] = w_i * (S[0, i] * J[0, k] + S[1, i] * J[1, k] + S[2, i] * J[2, k])
         b7[i] = w_i * (S[0, i] * a_des[0] + S[1, i] * a_des[1] + S[2, i] * a_des[2])
     for i in range(3, 6):
-        w_i = sqrt_w[i, 0] * root_t
+        w_i = sqrt_w[i] * root_t
         for k in range(n):
             A7[i, k] = w_i * J[i, k]
         b7[i] = w_i * a_des[i]
@@ -363,13 +537,13 @@ def assemble(
         for k in range(n):
             A7[6, k] = scale * nJ[k]
         b7[6] = scale * target
+        params[_I_F_INT] = force_integral
     else:
         for k in range(n):
             A7[6, k] = 0.0
         b7[6] = 0.0
-    out[OUT_F_REF] = f_ref
-    out[OUT_FORCE_INTEGRAL] = force_integral
-    out[OUT_MEASURED_FORCE] = measured
+    params[_I_F_REF] = f_ref
+    params[_I_F_MEAS] = measured
 
     # ---- posture target b = kp (q_ref - q) - kd dq
     for k in range(n):
@@ -432,6 +606,7 @@ def assemble(
     else:
         for i in range(6):
             wrench[i] += filter_alpha * (f_ext[i] - wrench[i])
+    params[_I_FILTERED] = 1.0
     friction_force[0] = 0.0
     friction_force[1] = 0.0
     friction_force[2] = 0.0
@@ -466,33 +641,40 @@ def assemble(
         up[k] = t_up - d[k]
 
 
-@_compiled(
-    types.void(_R1, _R1, _F1, _R1, _F1, _F1, _R1, _B2,
-               _F, _B, _F, _F)
-)
+@_compiled(types.void(_R1, _F1, _R1, _F1, _R1, _F1, _B2))
 def finish(
-    x: np.ndarray, problem: np.ndarray, work: np.ndarray, terms: np.ndarray,
-    command: np.ndarray, tau_d_prev: np.ndarray, posture_b: np.ndarray, active: np.ndarray,
-    tracking_weight: float, force_active: bool, force_weight: float, reference_force_n: float,
+    x: np.ndarray, params: np.ndarray, problem: np.ndarray, work: np.ndarray,
+    terms: np.ndarray, command: np.ndarray, active: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """After a successful solve: the torque ``tau = C x + d`` clipped to its bounds [N m] into
-    ``command`` (COMMAND) and ``tau_d_prev``, the task residuals into ``work``'s
-    ``residuals`` ([tracking, force, posture, regularisation]) and the active-bound flags
-    into ``active`` (rows: torque upper, torque lower, acceleration upper, acceleration
-    lower)."""
+    ``command`` (COMMAND) and the controller's ``tau_d_prev`` (in ``params``), the residuals
+    and forces into ``work``'s ``results`` (``RESULTS_NAMES``), and the active-bound flags into
+    ``active`` (rows: torque upper, torque lower, acceleration upper, acceleration lower)."""
+    if (x.shape[0] != NX or params.shape[0] != _PARAMS_SIZE or problem.shape[0] != _PROBLEM_SIZE
+            or work.shape[0] != _WORK_SIZE or terms.shape[0] != _TERMS_SIZE
+            or command.shape[0] != _COMMAND_SIZE or active.shape[0] != 4
+            or active.shape[1] != N):
+        raise ValueError("finish needs x (8,), active (4, 7) and the PARAMS, PROBLEM, WORK, "
+                         "TERMS and COMMAND buffers")
     C = problem[_P_C:_P_C + N * NX].reshape((N, NX))
     lb = problem[_P_LB:_P_LB + NX]
     ub = problem[_P_UB:_P_UB + NX]
     d = work[_W_D:_W_D + N]
     A7 = work[_W_A7:_W_A7 + N * N].reshape((N, N))
     b7 = work[_W_B7:_W_B7 + N]
-    residuals = work[_W_RES:_W_RES + 4]
+    results = work[_W_RESULTS:_W_RESULTS + RESULTS_SIZE]
     tau_lo = work[_W_TAU_LO:_W_TAU_LO + N]
     tau_up = work[_W_TAU_UP:_W_TAU_UP + N]
     grav = terms[_T_G:_T_G + N]
     tau_total = command[_C_TOTAL:_C_TOTAL + N]
     gravity = command[_C_GRAV:_C_GRAV + N]
     tau_without_gravity = command[_C_NOG:_C_NOG + N]
+    tau_d_prev = params[_Q_TAUP:_Q_TAUP + N]
+    posture_b = params[_Q_PB:_Q_PB + N]
+    tracking_weight = params[_I_TRACK_W]
+    force_active = params[_I_F_ACTIVE] != 0.0
+    force_weight = params[_I_FORCE_W]
+    reference_force_n = params[_I_F_REF]
     n = N
     tol = 1e-6
     for i in range(n):
@@ -520,91 +702,21 @@ def finish(
             track += s * s
         else:
             r6 = s
-    residuals[0] = math.sqrt(track / tracking_weight) if tracking_weight > 0.0 else 0.0
+    results[0] = math.sqrt(track / tracking_weight) if tracking_weight > 0.0 else 0.0
     if force_active and force_weight > 0.0:
-        residuals[1] = math.hypot(x[n] - reference_force_n, r6 / math.sqrt(force_weight))
+        results[1] = math.hypot(x[n] - reference_force_n, r6 / math.sqrt(force_weight))
     else:
-        residuals[1] = 0.0
+        results[1] = 0.0
     post = 0.0
     reg = x[n] * x[n]
     for k in range(n):
         e = x[k] - posture_b[k]
         post += e * e
         reg += x[k] * x[k]
-    residuals[2] = math.sqrt(post)
-    residuals[3] = math.sqrt(reg)
-
-
-_A1 = types.Array(types.float64, 1, "A", readonly=True)
-_A2 = types.Array(types.float64, 2, "A", readonly=True)
-
-
-@_compiled(types.void(_A2, _A1, _A1, _A2, _A2, _A1, _A1, _A1, _R2, _R1, _R1, _F1))
-def frame_terms(
-    M_upper: np.ndarray, nle: np.ndarray, grav: np.ndarray, J_world: np.ndarray,
-    oR_joint: np.ndarray, op_joint: np.ndarray, v_joint: np.ndarray, a_joint: np.ndarray,
-    jR_frame: np.ndarray, jp_frame: np.ndarray, dq: np.ndarray, terms: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """The tool terms of :class:`~qpwipe.dynamics.DynamicsTerms` (``terms``, TERMS) from
-    Pinocchio's data after ``computeAllTerms`` (which leaves the joint kinematics at zero
-    joint acceleration):
-
-    * ``M`` symmetric from its upper triangle, ``h``, ``g`` copied;
-    * tool pose ``oMf = oMi * iMf`` from the parent joint's placement (``oR_joint``,
-      ``op_joint``) and the frame's fixed placement in it (``jR_frame``, ``jp_frame``);
-    * ``J`` at the tool origin, base-frame axes (Pinocchio's LOCAL_WORLD_ALIGNED), from the
-      joint Jacobians in the WORLD convention, whose linear part is the velocity of the point
-      at the base origin: ``J_lin[:, k] = Jw_lin[:, k] + Jw_ang[:, k] x p``;
-    * ``twist = J dq``;
-    * ``drift``, the tool's classical acceleration at zero joint acceleration, from the joint's
-      local spatial velocity ``(v, w)`` and acceleration ``(a, alpha)``:
-      ``oR (a + alpha x r + w x (v + w x r))`` and ``oR alpha``, with ``r`` = ``jp_frame``.
-    """
-    if dq.shape[0] != N:
-        raise ValueError("dq must have shape (7,)")
-    M, h, g, J, drift, twist, position, rotation = _terms_views(terms)
-    n = M.shape[0]
-    for i in range(n):
-        for j in range(i, n):
-            M[i, j] = M_upper[i, j]
-            M[j, i] = M_upper[i, j]
-        h[i] = nle[i]
-        g[i] = grav[i]
-    for i in range(3):
-        for j in range(3):
-            rotation[i, j] = (oR_joint[i, 0] * jR_frame[0, j] + oR_joint[i, 1] * jR_frame[1, j]
-                              + oR_joint[i, 2] * jR_frame[2, j])
-        position[i] = op_joint[i] + (oR_joint[i, 0] * jp_frame[0] + oR_joint[i, 1] * jp_frame[1]
-                                     + oR_joint[i, 2] * jp_frame[2])
-    p0, p1, p2 = position[0], position[1], position[2]
-    for k in range(n):
-        w0, w1, w2 = J_world[3, k], J_world[4, k], J_world[5, k]
-        J[0, k] = J_world[0, k] + (w1 * p2 - w2 * p1)
-        J[1, k] = J_world[1, k] + (w2 * p0 - w0 * p2)
-        J[2, k] = J_world[2, k] + (w0 * p1 - w1 * p0)
-        J[3, k] = w0
-        J[4, k] = w1
-        J[5, k] = w2
-    for r in range(6):
-        s = 0.0
-        for k in range(n):
-            s += J[r, k] * dq[k]
-        twist[r] = s
-    # classical acceleration of the tool origin, in the joint frame, then rotated to the base
-    r0, r1, r2 = jp_frame[0], jp_frame[1], jp_frame[2]
-    v0, v1, v2 = v_joint[0], v_joint[1], v_joint[2]
-    w0, w1, w2 = v_joint[3], v_joint[4], v_joint[5]
-    a0, a1, a2 = a_joint[0], a_joint[1], a_joint[2]
-    al0, al1, al2 = a_joint[3], a_joint[4], a_joint[5]
-    vf0 = v0 + (w1 * r2 - w2 * r1)
-    vf1 = v1 + (w2 * r0 - w0 * r2)
-    vf2 = v2 + (w0 * r1 - w1 * r0)
-    c0 = a0 + (al1 * r2 - al2 * r1) + (w1 * vf2 - w2 * vf1)
-    c1 = a1 + (al2 * r0 - al0 * r2) + (w2 * vf0 - w0 * vf2)
-    c2 = a2 + (al0 * r1 - al1 * r0) + (w0 * vf1 - w1 * vf0)
-    for i in range(3):
-        drift[i] = oR_joint[i, 0] * c0 + oR_joint[i, 1] * c1 + oR_joint[i, 2] * c2
-        drift[3 + i] = oR_joint[i, 0] * al0 + oR_joint[i, 1] * al1 + oR_joint[i, 2] * al2
+    results[2] = math.sqrt(post)
+    results[3] = math.sqrt(reg)
+    results[4] = params[_Q_FERR] if force_active else 0.0
+    results[5] = x[n]
 
 
 @_compiled(types.void(_R1, _R1, _R1, _R2, _R1, _R1, _F1, _F1, _F1, _F2))
@@ -628,13 +740,17 @@ def copy_reference(
             R_ref[i, j] = R[i, j]
 
 
-@_compiled(_B(_R1))
-def all_finite(x: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """True when every element of ``x`` is finite."""
-    for i in range(x.shape[0]):  # noqa: SIM110 - numba compiles no generator expressions
-        if not math.isfinite(x[i]):
-            return False
-    return True
+@_compiled(_B(_R1, _F1))
+def copy_finite(source: np.ndarray, target: np.ndarray) -> bool:  # pragma: no cover
+    """Copy ``source`` into ``target`` (same length); True when every element is finite."""
+    if source.shape[0] != target.shape[0]:
+        raise ValueError("copy_finite needs arrays of the same length")
+    finite = True
+    for i in range(source.shape[0]):
+        value = source[i]
+        target[i] = value
+        finite = finite and math.isfinite(value)
+    return finite
 
 
 LIMITS_OK = 0

@@ -24,9 +24,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 from qpwipe import _kernels
+from qpwipe._packed import Packed, PackedBool, PackedFloat
 from qpwipe._validation import finite_vector, nonnegative_float, positive_float
 from qpwipe.constraints import JointAccelerationBounds, TorqueBounds
 from qpwipe.dynamics import DynamicsTerms
@@ -141,12 +143,16 @@ class StepDiagnostics:
         solve_time_us, build_time_us, dynamics_time_us, step_time_us: timings [µs].
         safe_fallback: True when the safe hold torque was returned instead of the QP's.
         failures: Total number of failed solves.
-        task_residuals: Each task's residual ``||A x - b||`` at the solution, by name.
         tracking_error: Tool position error p_ref - p [m] and orientation error [rad], base.
-        force_error_n: Desired minus measured pressing force [N] (0 when not in contact).
-        commanded_force_n: The QP's normal force f_n [N].
         torque_upper_active, torque_lower_active: joints whose torque bound is active.
         acceleration_upper_active, acceleration_lower_active: joints at an acceleration bound.
+        results: The built-in tasks' residuals, the force error and the QP's normal force, in
+            the order of :data:`qpwipe._kernels.RESULTS_NAMES` (read them by name through
+            the properties below).
+        extra_residuals: The residuals of tasks added with ``Controller.add_task``, by name.
+
+    The arrays are the controller's own (views, written in place by each step); the
+    residuals, errors and forces are those of the last successful solve.
     """
 
     cycle: int = 0
@@ -158,10 +164,7 @@ class StepDiagnostics:
     step_time_us: float = 0.0
     safe_fallback: bool = False
     failures: int = 0
-    task_residuals: dict[str, float] = field(default_factory=dict)
     tracking_error: NDArray[np.float64] = field(default_factory=lambda: np.zeros(6))
-    force_error_n: float = 0.0
-    commanded_force_n: float = 0.0
     torque_upper_active: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(7, bool))
     torque_lower_active: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(7, bool))
     acceleration_upper_active: NDArray[np.bool_] = field(
@@ -170,6 +173,36 @@ class StepDiagnostics:
     acceleration_lower_active: NDArray[np.bool_] = field(
         default_factory=lambda: np.zeros(7, bool)
     )
+    results: NDArray[np.float64] = field(
+        default_factory=lambda: np.zeros(_kernels.RESULTS_SIZE)
+    )
+    extra_residuals: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def task_residuals(self) -> dict[str, float]:
+        """Each task's residual ``||A x - b||`` at the solution (task weight taken out), by
+        task name."""
+        values = self.results[:len(_BUILTIN_TASKS)]
+        residuals = {
+            name: float(value) for name, value in zip(_BUILTIN_TASKS, values, strict=True)
+        }
+        residuals.update(self.extra_residuals)
+        return residuals
+
+    @property
+    def force_error_n(self) -> float:
+        """Desired minus measured pressing force [N] (0 when not in contact)."""
+        return float(self.results[_RESULT_FORCE_ERROR])
+
+    @property
+    def commanded_force_n(self) -> float:
+        """The QP's normal force f_n [N]."""
+        return float(self.results[_RESULT_COMMANDED_FORCE])
+
+
+_BUILTIN_TASKS = ("tracking", "force", "posture", "regularization")
+_RESULT_FORCE_ERROR = _kernels.RESULTS_NAMES.index("force_error_n")
+_RESULT_COMMANDED_FORCE = _kernels.RESULTS_NAMES.index("commanded_force_n")
 
 
 class StateChecker:
@@ -184,27 +217,29 @@ class StateChecker:
 
     def check(self, state: RobotState) -> None:
         """Raise :class:`InvalidStateError` naming the field if ``state`` is unusable."""
-        q, dq, f = state.q, state.dq, state.f_ext
         try:
-            # the compiled check takes only contiguous float64 arrays (a TypeError otherwise)
-            code = _kernels.check_state(q, dq, f, self._q_lo, self._q_hi)
+            # one compiled call; it takes only contiguous float64 arrays and a number for t
+            # (a TypeError otherwise, named below)
+            code = _kernels.check_state(
+                state.q, state.dq, state.f_ext, self._q_lo, self._q_hi, state.t
+            )
         except TypeError:
             code = _kernels.STATE_BAD_SHAPE
-        if code == _kernels.STATE_OK and _finite_number(state.t):
-            return
-        if code == _kernels.STATE_BAD_SHAPE:
-            for name, value, size in (("q", q, N_DDQ), ("dq", dq, N_DDQ), ("f_ext", f, 6)):
-                _check_array(name, value, size)
-            raise InvalidStateError(  # pragma: no cover - e.g. unaligned memory
-                "q, dq, f_ext", "must be aligned, native-endian float64 arrays"
-            )
+        if code != _kernels.STATE_OK:
+            self._reject(state)
+
+    def _reject(self, state: RobotState) -> None:
+        """Name what is wrong with a state the compiled check refused: the arrays' type,
+        shape and layout, then the time, then NaN/inf, then the joint limits."""
+        q, dq, f = state.q, state.dq, state.f_ext
+        for name, value, size in (("q", q, N_DDQ), ("dq", dq, N_DDQ), ("f_ext", f, 6)):
+            _check_array(name, value, size)
         if not _finite_number(state.t):
             raise InvalidStateError("t", f"must be a finite number, got {state.t!r}")
-        if code == _kernels.STATE_NOT_FINITE:
-            for name, value in (("q", q), ("dq", dq), ("f_ext", f)):
-                if not np.all(np.isfinite(value)):
-                    raise InvalidStateError(name, f"must be finite, got {value.tolist()}")
-        if code == _kernels.STATE_BEYOND_LIMIT:
+        for name, value in (("q", q), ("dq", dq), ("f_ext", f)):
+            if not np.all(np.isfinite(value)):
+                raise InvalidStateError(name, f"must be finite, got {value.tolist()}")
+        if np.any(q < self._q_lo) or np.any(q > self._q_hi):
             bad = int(np.argmax(np.maximum(self._q_lo - q, q - self._q_hi)))
             raise InvalidStateError(
                 "q",
@@ -212,6 +247,9 @@ class StateChecker:
                 f"[{self._limits.q_min[bad]:.4f}, {self._limits.q_max[bad]:.4f}] rad by more "
                 f"than {self.tolerance_rad} rad",
             )
+        raise InvalidStateError(  # pragma: no cover - e.g. unaligned memory
+            "q, dq, f_ext", "must be aligned, native-endian float64 arrays"
+        )
 
 
 def _finite_number(t: object) -> bool:
@@ -237,7 +275,7 @@ def _check_array(name: str, value: object, size: int) -> None:
         raise InvalidStateError(name, f"must be a numpy.ndarray, got {type(value).__name__}")
 
 
-class Controller:
+class Controller(Packed):
     """QP-based task-space torque controller for a 7-DoF Franka arm.
 
     Args:
@@ -254,17 +292,27 @@ class Controller:
         backend.write(ctrl.command)                  # the backend picks its convention
     """
 
-    # Views of the compiled path's work buffer (see _bind_compiled_buffers)
+    scalar_names = _kernels.CONTROLLER_SCALARS
+    dt = PackedFloat()
+    """Control period [s]."""
+    _wrench_filtered = PackedBool()
+    _filter_alpha = PackedFloat()
+    _friction_gain = PackedFloat()
+    _friction_max_coefficient = PackedFloat()
+    _sliding_speed_m_s = PackedFloat()
+
+    # Views of the compiled path's buffers (see _bind_compiled_buffers)
+    tau_d_prev: NDArray[np.float64]
+    _limits_pack: NDArray[np.float64]
     _A7: NDArray[np.float64]
     _b7: NDArray[np.float64]
     _nJ: NDArray[np.float64]
     _d: NDArray[np.float64]
     _a_des: NDArray[np.float64]
     _R_err: NDArray[np.float64]
-    _out: NDArray[np.float64]
     _wrench: NDArray[np.float64]
     _friction_force: NDArray[np.float64]
-    _residuals: NDArray[np.float64]
+    _results: NDArray[np.float64]
 
     def __init__(
         self,
@@ -272,6 +320,7 @@ class Controller:
         config: ControllerConfig | None = None,
         solver: QPSolver | None = None,
     ) -> None:
+        self._init_scalars()
         self.robot = robot if robot is not None else RobotModel()
         self.config = config if config is not None else ControllerConfig()
         cfg = self.config
@@ -304,11 +353,12 @@ class Controller:
             solver if solver is not None else ProxQPSolver(N_VARIABLES, N_DDQ, cfg.solver)
         )
         self.command = TorqueCommand()
-        self.diagnostics = StepDiagnostics(task_residuals={name: 0.0 for name in self.tasks})
-        self.tau_d_prev = np.zeros(N_DDQ)
+        self.diagnostics = StepDiagnostics()
         self._limits = limits
         self._wrench_filtered = False
         self._friction_gain = cfg.friction_compensation
+        self._friction_max_coefficient = cfg.friction_max_coefficient
+        self._sliding_speed_m_s = cfg.sliding_speed_m_s
         self._filter_alpha = (
             1.0
             if cfg.wrench_filter_hz <= 0.0
@@ -322,25 +372,37 @@ class Controller:
 
     def _bind_compiled_buffers(self) -> None:
         """Lay the arrays the compiled path reads and writes out in a few buffers (see
-        :class:`qpwipe._kernels.Layout`): the controller's work arrays (fused rows 0-5
-        tracking, row 6 the normal motion; the torque offset; the wrench filter; the bounds),
-        the limits' constants, the command and the active-bound flags. The Python attributes
-        are views of these buffers."""
+        :class:`qpwipe._kernels.Layout`): the tasks' and the controller's parameters and
+        state (PARAMS: references, gains, weights, integrators, the limits' constants, the
+        last command), the controller's work arrays (fused rows 0-5 tracking, row 6 the
+        normal motion; the torque offset; the wrench filter; the bounds), the command and
+        the active-bound flags. The Python attributes become views of these buffers."""
         acc, trq = self.acceleration_bounds, self.torque_bounds
         if self.problem.layout.offsets != _kernels.PROBLEM.offsets:
             raise RuntimeError("the controller's QP does not have the compiled layout")
-        self._work = np.zeros(_kernels.WORK.size)
-        work = _kernels.WORK.views(self._work)
-        for name in ("A7", "b7", "nJ", "d", "a_des", "R_err", "out", "wrench", "friction_force",
-                     "residuals"):
-            setattr(self, f"_{name}", work[name])
-        acc.lower, acc.upper = work["acc_lo"], work["acc_up"]
-        trq.lower, trq.upper = work["tau_lo"], work["tau_up"]
+        self.tau_d_prev = np.zeros(N_DDQ)
         self._limits_pack = np.concatenate(
             [acc._limit, acc._dq_max2, acc._two_a, trq.tau_max, trq.max_step]
         )
-        if self._limits_pack.shape != (_kernels.LIMITS.size,):
-            raise RuntimeError("the limits do not have the compiled layout")
+        self._params = np.zeros(_kernels.PARAMS.size)
+        for key, view in _kernels.PARAMS.views(self._params).items():
+            owner_name, attribute = key.split(".")
+            owner = self if owner_name == "controller" else getattr(self, owner_name)
+            if attribute == "scalars":
+                owner.pack_scalars(view)
+                continue
+            current = getattr(owner, attribute)
+            if current.shape != view.shape:
+                raise RuntimeError(f"{key} has shape {current.shape}, the layout {view.shape}")
+            view[...] = current
+            setattr(owner, attribute, view)
+        self._work = np.zeros(_kernels.WORK.size)
+        work = _kernels.WORK.views(self._work)
+        for name in ("A7", "b7", "nJ", "d", "a_des", "R_err", "wrench", "friction_force",
+                     "results"):
+            setattr(self, f"_{name}", work[name])
+        acc.lower, acc.upper = work["acc_lo"], work["acc_up"]
+        trq.lower, trq.upper = work["tau_lo"], work["tau_up"]
         self._command_buffer = np.zeros(_kernels.COMMAND.size)
         command = _kernels.COMMAND.views(self._command_buffer)
         self.command.tau_total = command["tau_total"]
@@ -348,6 +410,8 @@ class Controller:
         self.command.tau_without_gravity = command["tau_without_gravity"]
         self._active = np.zeros((4, N_DDQ), dtype=bool)
         diag = self.diagnostics
+        diag.results = self._results
+        diag.tracking_error = self.tracking._error
         diag.torque_upper_active, diag.torque_lower_active = self._active[0], self._active[1]
         diag.acceleration_upper_active = self._active[2]
         diag.acceleration_lower_active = self._active[3]
@@ -437,9 +501,9 @@ class Controller:
                 limit by more than ``state_limit_tolerance_rad``; the controller is unchanged.
         """
         t0 = time.perf_counter_ns()
-        self.check_state(state)
+        self._state_checker.check(state)
         terms = self.terms
-        terms.update(state.q, state.dq)
+        pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
         t1 = time.perf_counter_ns()
         self._build(state)
         t2 = time.perf_counter_ns()
@@ -451,16 +515,15 @@ class Controller:
         diag.solve_time_us = result.solve_time_us
         if result.status is SolveStatus.SOLVED:
             x = result.x
-            command, force = self.command, self.force
             _kernels.finish(
-                x, self.problem.buffer, self._work, terms.buffer, self._command_buffer,
-                self.tau_d_prev, self.posture.b, self._active, self.tracking.weight,
-                force.active, force.weight, force.reference_force_n,
+                x, self._params, self.problem.buffer, self._work, terms.buffer,
+                self._command_buffer, self._active,
             )
-            command.safe = False
+            self.command.safe = False
             diag.safe_fallback = False
-            diag.commanded_force_n = float(x[FORCE_INDEX])
-            self._fill_diagnostics(x)
+            if self._extra_tasks:
+                for task in self._extra_tasks:
+                    diag.extra_residuals[task.name] = task.residual(x)
         else:
             diag.failures += 1
             diag.safe_fallback = True
@@ -506,38 +569,20 @@ class Controller:
 
     # ----------------------------------------------------------------- internals
     def _build(self, state: RobotState) -> None:
-        """The fused assembly of the built-in tasks (same H, g, C, l, u, lb, ub as the generic
-        path), one compiled call (:func:`qpwipe._kernels.assemble`)."""
-        terms, problem, dt = self.terms, self.problem, self.dt
-        tracking, force, posture = self.tracking, self.force, self.posture
-        cfg = self.config
-        out = self._out
+        """This cycle's tool terms and QP for the built-in tasks (the same H, g, C, l, u, lb,
+        ub as the generic path), one compiled call (:func:`qpwipe._kernels.assemble`) after
+        ``computeAllTerms``; then any extra task through its generic objective."""
+        terms = self.terms
         _kernels.assemble(
-            terms.buffer, state.q, state.dq, state.f_ext,
-            tracking.p_ref, tracking._vel_ref, tracking._acc_ref, tracking.R_ref,
-            tracking.selection_rotation, tracking._sqrt_w, tracking._kp6, tracking._kd6,
-            tracking._selected, tracking._integral, tracking._error, tracking.ki_pos,
-            tracking.integral_limit_m_s, tracking.weight, dt,
-            force.active, force.normal, force._error, force.desired_force_n, force.kp_force,
-            force.ki_force, force._integral, force.integral_limit_n, force.max_force_n,
-            force.kd_normal, force.admittance_m_s_per_n, force.normal_weight, force.weight,
-            self.regularization.weight,
-            posture.q_ref, posture.b, posture._error, posture.kp, posture.kd, posture.weight,
-            self._limits_pack, self.tau_d_prev,
-            self._wrench_filtered, self._filter_alpha, self._friction_gain,
-            cfg.friction_max_coefficient, cfg.sliding_speed_m_s,
-            problem.buffer, self._work,
+            state.q, state.dq, state.f_ext, *terms.pinocchio_views, terms.buffer, self._params,
+            self.problem.buffer, self._work,
         )
-        self._wrench_filtered = True
-        f_ref = float(out[_kernels.OUT_F_REF])
-        force.reference_force_n = f_ref
-        force.measured_force_n = float(out[_kernels.OUT_MEASURED_FORCE])
-        if force.active:
-            force._integral = float(out[_kernels.OUT_FORCE_INTEGRAL])
-        for task in self._extra_tasks:
-            if task.weight > 0.0:
-                A, b = task.compute_qp_objective(terms, state, dt)
-                problem.add_least_squares(A, b, task.weight)
+        if self._extra_tasks:
+            problem, dt = self.problem, self.dt
+            for task in self._extra_tasks:
+                if task.weight > 0.0:
+                    A, b = task.compute_qp_objective(terms, state, dt)
+                    problem.add_least_squares(A, b, task.weight)
 
     def _fill_constraints(self, state: RobotState, problem: QPProblem) -> None:
         """Bounds and torque rows (the generic path's; ``_build`` does the same compiled)."""
@@ -614,20 +659,6 @@ class Controller:
         self.command.set_total(tau, terms.g)
         self.command.safe = True
         np.copyto(self.tau_d_prev, self.command.tau_without_gravity)
-
-    def _fill_diagnostics(self, x: NDArray[np.float64]) -> None:
-        """The diagnostics ``finish`` did not write: errors and the residuals by task name."""
-        diag = self.diagnostics
-        diag.tracking_error[:] = self.tracking._error
-        diag.force_error_n = float(self.force._error[0]) if self.force.active else 0.0
-        r = self._residuals
-        res = diag.task_residuals
-        res["tracking"] = float(r[0])
-        res["force"] = float(r[1])
-        res["posture"] = float(r[2])
-        res["regularization"] = float(r[3])
-        for task in self._extra_tasks:
-            res[task.name] = task.residual(x)
 
 
 def _shape(value: object) -> object:

@@ -25,6 +25,9 @@ class DynamicsTerms:
         position: Tool origin in the base frame [m] (3,).
         rotation: Tool orientation, base frame (3, 3).
         twist: Tool velocity [m/s; rad/s] (6,), base frame.
+
+    Constant attributes: ``frame_rotation`` (3, 3) and ``frame_translation`` [m] (3,), the
+    tool frame's placement in its parent joint's frame.
     """
 
     M: NDArray[np.float64]
@@ -35,39 +38,42 @@ class DynamicsTerms:
     position: NDArray[np.float64]
     rotation: NDArray[np.float64]
     twist: NDArray[np.float64]
+    frame_rotation: NDArray[np.float64]
+    frame_translation: NDArray[np.float64]
 
     def __init__(self, robot: RobotModel) -> None:
         self.robot = robot
-        self._model = robot.model
-        self._data = robot.model.createData()
+        self.model = robot.model
+        """Pinocchio's model these terms are computed with."""
+        self.data = robot.model.createData()
+        """Pinocchio's data: :meth:`update` runs ``computeAllTerms`` on it."""
         self._tool = robot.tool_frame_id
         if robot.nv != _kernels.N:
             raise QpwipeValueError(
                 f"DynamicsTerms needs a {_kernels.N}-DoF arm, got nv={robot.nv}"
             )
-        # All eight arrays are views of one buffer (the compiled functions take the buffer).
+        # All the arrays are views of one buffer (the compiled functions take the buffer); the
+        # last two, the tool frame's placement in its parent joint, are constant.
         self.buffer = np.zeros(_kernels.TERMS.size)
         for name, view in _kernels.TERMS.views(self.buffer).items():
             setattr(self, name, view)
         self.rotation[:] = np.eye(3)
+        frame = robot.model.frames[self._tool]
+        self.frame_rotation[:] = frame.placement.rotation
+        self.frame_translation[:] = frame.placement.translation
         # Views of Pinocchio's own arrays (they keep their memory for the data's lifetime), so
         # that one compiled call computes the tool terms from them each cycle.
-        data = self._data
-        joint = robot.model.frames[self._tool].parentJoint
-        placement = robot.model.frames[self._tool].placement
-        self._jR_frame = np.ascontiguousarray(placement.rotation, dtype=float)
-        self._jp_frame = np.array(placement.translation, dtype=float)
-        self._M_view = data.M
-        self._nle_view = data.nle
-        self._g_view = data.g
-        self._J_view = data.J
-        self._oR_joint = data.oMi[joint].rotation
-        self._op_joint = data.oMi[joint].translation
-        self._v_joint = data.v[joint].vector
-        self._a_joint = data.a[joint].vector
-        pinocchio_views = (self._M_view, self._nle_view, self._g_view, self._J_view,
-                           self._oR_joint, self._op_joint, self._v_joint, self._a_joint)
-        if any(view.flags.owndata for view in pinocchio_views):
+        data = self.data
+        joint = frame.parentJoint
+        self.pinocchio_views: tuple[NDArray[np.float64], ...] = (
+            data.M, data.nle, data.g, data.J, data.oMi[joint].rotation,
+            data.oMi[joint].translation, data.v[joint].vector, data.a[joint].vector,
+        )
+        """Pinocchio's arrays the tool terms are computed from: M (upper triangle), nle, g,
+        the joint Jacobians (WORLD), the tool's parent joint's rotation and translation in
+        the base frame, and its local spatial velocity and acceleration
+        (see :func:`qpwipe._kernels.frame_terms`)."""
+        if any(view.flags.owndata for view in self.pinocchio_views):
             raise RuntimeError(  # pragma: no cover - a Pinocchio binding that copies
                 "this Pinocchio build returns copies of its data arrays (data.M, data.oMi[i], "
                 "data.v[i]...); qpwipe needs the views that Pinocchio >= 3 returns"
@@ -77,9 +83,5 @@ class DynamicsTerms:
         """Recompute every term at joint positions ``q`` [rad] and velocities ``dq`` [rad/s]."""
         # One pass: M (upper triangle), nle, g, joint Jacobians, kinematics at (q, dq) with zero
         # acceleration (so the tool's acceleration is the drift dJ dq); then the tool terms.
-        pin.computeAllTerms(self._model, self._data, q, dq)
-        _kernels.frame_terms(
-            self._M_view, self._nle_view, self._g_view, self._J_view, self._oR_joint,
-            self._op_joint, self._v_joint, self._a_joint, self._jR_frame, self._jp_frame, dq,
-            self.buffer,
-        )
+        pin.computeAllTerms(self.model, self.data, q, dq)
+        _kernels.frame_terms(*self.pinocchio_views, dq, self.buffer)

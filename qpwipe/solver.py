@@ -223,9 +223,7 @@ class ProxQPSolver:
         else:
             result.status = _PROXQP_STATUS.get(status, SolveStatus.NOT_RUN)
         result.iterations = info.iter
-        x = result.x
-        x[:] = self._x_view
-        if result.status is SolveStatus.SOLVED and not _kernels.all_finite(x):
+        if not _kernels.copy_finite(self._x_view, result.x) and result.status is SolveStatus.SOLVED:
             result.status = SolveStatus.NOT_FINITE
         result.solve_time_us = (time.perf_counter_ns() - start) * 1e-3
         return result

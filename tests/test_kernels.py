@@ -68,7 +68,9 @@ def _contact_controller(robot, q: np.ndarray) -> Controller:
 
 def test_fused_assembly_equals_the_generic_path_on_every_cycle_of_a_run(robot) -> None:
     """Integrators, the wrench filter and the friction feedforward advance alike in both
-    paths; the QP and the integrator states agree on each of 300 cycles."""
+    paths; the QP and the integrator states agree on each of 300 cycles. Gains, weights and
+    references changed through the API halfway reach the compiled path (it reads the tasks'
+    packed storage, the generic path their attributes)."""
     rng = np.random.default_rng(11)
     q = random_configuration(robot, rng, margin=0.3)
     dq = np.zeros(7)
@@ -83,6 +85,15 @@ def test_fused_assembly_equals_the_generic_path_on_every_cycle_of_a_run(robot) -
         f[:3] = -pressing * n + 0.5 * pressing * board[:, 0] + rng.normal(size=3) * 0.3
         f[3:] = rng.normal(size=3) * 0.1
         state = RobotState.from_values(q, dq, f, t=cycle * 1e-3)
+        if cycle == 150:
+            for ctrl in (fused, generic):
+                ctrl.set_task_gains("tracking", kp_pos=500.0, kd_rot=30.0, ki_pos=40.0)
+                ctrl.set_task_gains("force", kp_force=0.8, ki_force=12.0, kd_normal=15.0)
+                ctrl.set_task_gains("posture", kp=10.0, kd=4.0)
+                ctrl.set_task_weight("posture", 0.02)
+                ctrl.set_task_weight("regularization", 1e-5)
+                ctrl.force.set_desired_force(11.0)
+                ctrl.posture.set_reference(q + 0.05)
         expected = generic.build_problem_generic(state)
         fused.step(state)
         for name in ("H", "g", "C", "l", "u", "lb", "ub"):
@@ -170,15 +181,18 @@ def test_state_arrays_of_the_wrong_kind_are_rejected_by_name(robot, field, value
 def test_state_codes(robot) -> None:
     lo, hi = robot.limits.q_min.copy(), robot.limits.q_max.copy()
     q, z6 = robot.q_home.copy(), np.zeros(6)
-    assert _kernels.check_state(q, np.zeros(7), z6, lo, hi) == _kernels.STATE_OK
+    assert _kernels.check_state(q, np.zeros(7), z6, lo, hi, 0.0) == _kernels.STATE_OK
     bad = z6.copy()
     bad[4] = np.inf
-    assert _kernels.check_state(q, np.zeros(7), bad, lo, hi) == _kernels.STATE_NOT_FINITE
+    assert _kernels.check_state(q, np.zeros(7), bad, lo, hi, 0.0) == _kernels.STATE_NOT_FINITE
     huge = np.full(7, 1e308)  # finite, though their sum is not
-    assert _kernels.check_state(q, huge, z6, lo, hi) == _kernels.STATE_OK
+    assert _kernels.check_state(q, huge, z6, lo, hi, 0.0) == _kernels.STATE_OK
     q2 = q.copy()
     q2[3] = hi[3] + 1e-9
-    assert _kernels.check_state(q2, np.zeros(7), z6, lo, hi) == _kernels.STATE_BEYOND_LIMIT
+    assert _kernels.check_state(q2, np.zeros(7), z6, lo, hi, 0.0) == _kernels.STATE_BEYOND_LIMIT
+    for t in (math.nan, math.inf, -math.inf):
+        assert _kernels.check_state(q, np.zeros(7), z6, lo, hi, t) == _kernels.STATE_NOT_FINITE
+    assert _kernels.check_state(q, np.zeros(7), z6, lo[:6], hi, 0.0) == _kernels.STATE_BAD_SHAPE
     dq = np.zeros(7)
     lim = robot.limits
     assert _kernels.limit_breach(q, dq, lim.q_min, lim.q_max, lim.dq_max) == _kernels.LIMITS_OK
@@ -251,10 +265,27 @@ def test_compiled_calls_reject_arrays_of_the_wrong_shape(robot) -> None:
     terms = DynamicsTerms(robot)
     with pytest.raises(ValueError, match=r"size|dq"):  # pinocchio rejects it first
         terms.update(robot.q_home, np.zeros(6))
-    with pytest.raises(ValueError, match=r"dq must have shape \(7,\)"):
-        _kernels.frame_terms(terms._M_view, terms._nle_view, terms._g_view, terms._J_view,
-                             terms._oR_joint, terms._op_joint, terms._v_joint, terms._a_joint,
-                             terms._jR_frame, terms._jp_frame, np.zeros(6), terms.buffer)
+    with pytest.raises(ValueError, match=r"dq of shape \(7,\)"):
+        _kernels.frame_terms(*terms.pinocchio_views, np.zeros(6), terms.buffer)
+    with pytest.raises(ValueError, match="TERMS buffer"):
+        _kernels.frame_terms(*terms.pinocchio_views, np.zeros(7), terms.buffer[:-1])
+    ctrl = Controller(robot)
+    q, z7, z6 = robot.q_home, np.zeros(7), np.zeros(6)
+    buffers = [ctrl.terms.buffer, ctrl._params, ctrl.problem.buffer, ctrl._work]
+    for k in range(len(buffers)):
+        short = list(buffers)
+        short[k] = short[k][:-1]
+        with pytest.raises(ValueError, match="PARAMS"):
+            _kernels.assemble(q, z7, z6, *ctrl.terms.pinocchio_views, *short)
+    with pytest.raises(ValueError, match=r"f_ext \(6,\)"):
+        _kernels.assemble(q, z7, z7, *ctrl.terms.pinocchio_views, *buffers)
+    x = np.zeros(8)
+    with pytest.raises(ValueError, match=r"x \(8,\)"):
+        _kernels.finish(x[:7], ctrl._params, ctrl.problem.buffer, ctrl._work, ctrl.terms.buffer,
+                        ctrl._command_buffer, ctrl._active)
+    with pytest.raises(ValueError, match="COMMAND"):
+        _kernels.finish(x, ctrl._params, ctrl.problem.buffer, ctrl._work, ctrl.terms.buffer,
+                        ctrl._command_buffer[:-1], ctrl._active)
     lim = robot.limits
     assert (_kernels.limit_breach(np.zeros(6), np.zeros(7), lim.q_min, lim.q_max, lim.dq_max)
             == _kernels.LIMITS_BAD_SHAPE)

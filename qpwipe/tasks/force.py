@@ -7,6 +7,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from qpwipe import _kernels
+from qpwipe._packed import PackedBool, PackedFloat
 from qpwipe._validation import finite_vector, nonnegative_float, positive_float
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.errors import QpwipeValueError
@@ -43,6 +45,24 @@ class NormalForceTask(Task):
         max_force_n: Upper bound of ``f_ref`` [N].
         admittance_m_s_per_n: Normal velocity asked per newton of force error [m/(s N)].
     """
+
+    scalar_names = _kernels.FORCE_SCALARS
+    kp_force = PackedFloat()
+    ki_force = PackedFloat()
+    integral_limit_n = PackedFloat()
+    kd_normal = PackedFloat()
+    normal_weight = PackedFloat()
+    max_force_n = PackedFloat()
+    admittance_m_s_per_n = PackedFloat()
+    desired_force_n = PackedFloat()
+    """Desired pressing force [N]."""
+    active = PackedBool()
+    """True while the task regulates the force (in contact)."""
+    measured_force_n = PackedFloat()
+    """Pressing force measured at the last cycle [N]."""
+    reference_force_n = PackedFloat()
+    """The PI law's force reference at the last cycle [N] (0 while inactive)."""
+    _integral = PackedFloat()
 
     def __init__(
         self,

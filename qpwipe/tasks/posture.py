@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from qpwipe import _kernels
+from qpwipe._packed import PackedFloat
 from qpwipe._validation import finite_vector, nonnegative_float
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.state import RobotState
@@ -22,6 +24,10 @@ class PostureTask(Task):
         weight: Task weight [1/(rad/s^2)^2], small against the tracking task.
         kp: Stiffness [1/s^2]. kd: damping [1/s].
     """
+
+    scalar_names = _kernels.POSTURE_SCALARS
+    kp = PackedFloat()
+    kd = PackedFloat()
 
     def __init__(
         self,

@@ -8,11 +8,13 @@ Tasks own preallocated ``A`` and ``b`` arrays and overwrite them every cycle.
 from __future__ import annotations
 
 import abc
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from qpwipe import _kernels
+from qpwipe._packed import Packed, PackedFloat
 from qpwipe._validation import nonnegative_float
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.state import RobotState
@@ -32,8 +34,12 @@ class Objective(NamedTuple):
     b: NDArray[np.float64]
 
 
-class Task(abc.ABC):
+class Task(Packed, abc.ABC):
     """A weighted objective of the control QP.
+
+    The weight and the scalar gains are packed scalars (:mod:`qpwipe._packed`): plain float
+    attributes to the user, kept in an array that the controller's compiled assembly reads in
+    place. A subclass lists its own after ``weight`` in ``scalar_names``.
 
     Args:
         name: Unique name; weights and gains are changed at run time through it.
@@ -41,7 +47,12 @@ class Task(abc.ABC):
         rows: Number of rows of the task's ``A``.
     """
 
+    scalar_names: ClassVar[tuple[str, ...]] = _kernels.TASK_SCALARS
+    weight = PackedFloat()
+    """Weight of the task in the QP cost (>= 0)."""
+
     def __init__(self, name: str, weight: float, rows: int) -> None:
+        self._init_scalars()
         self.name = name
         self.weight = nonnegative_float(f"{name}.weight", weight)
         self.A = np.zeros((rows, N_VARIABLES))
@@ -78,5 +89,5 @@ class Task(abc.ABC):
         """Weighted-out residual ``||A x - b||`` at a QP solution ``x`` (task units)."""
         return float(np.linalg.norm(self.A @ x - self.b))
 
-    def reset(self) -> None:  # noqa: B027 - only stateful tasks override it
+    def reset(self) -> None:
         """Forget internal state (integrators); stateless tasks do nothing."""

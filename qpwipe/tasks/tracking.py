@@ -6,6 +6,8 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from qpwipe import _kernels
+from qpwipe._packed import PackedFloat
 from qpwipe._validation import finite_matrix, finite_vector, nonnegative_float
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.errors import QpwipeValueError
@@ -44,6 +46,14 @@ class CartesianTrackingTask(Task):
         integral_limit_m_s: Bound on each component of ``ki_pos * int(e)`` [m/s^2]
             (anti-windup).
     """
+
+    scalar_names = _kernels.TRACKING_SCALARS
+    kp_pos = PackedFloat()
+    kd_pos = PackedFloat()
+    kp_rot = PackedFloat()
+    kd_rot = PackedFloat()
+    ki_pos = PackedFloat()
+    integral_limit_m_s = PackedFloat()
 
     def __init__(
         self,
