@@ -10,9 +10,13 @@ fraction) and the longest run of consecutive misses (the robot stops after 20). 
 
 * ``default``: what ``LoopConfig()`` and ``qpwipe wipe --realtime`` use: the garbage
   collector disabled and frozen, and the wait before each tick slept in pieces of at most
-  100 µs (``LoopConfig.sleep_chunk_s``);
+  50 µs (``LoopConfig.sleep_chunk_s``);
 * ``one-sleep``: as ``default``, but the wait slept in one piece;
+* ``sleep-100us``: as ``default``, but in pieces of at most 100 µs (the default until
+  2026-12-13);
+* ``spin``: as ``default``, but the whole wait spun on the clock (no sleep at all);
 * ``gc-on``: as ``default``, but the garbage collector left running;
+* ``mlock``: ``default`` plus the process's memory locked (``mlockall``);
 * ``rt-sched``: ``default`` plus SCHED_FIFO 80, pinned to one CPU, memory locked;
 * ``off``: none of the measures (GC running, one sleep per wait).
 
@@ -105,10 +109,12 @@ class Setting:
     Attributes:
         hygiene: GC, affinity, SCHED_FIFO and memory lock around the run.
         sleep_chunk_s: ``LoopConfig.sleep_chunk_s`` [s] (None: one sleep per wait).
+        spin_margin_s: ``LoopConfig.spin_margin_s`` [s] (a whole period: never sleep).
     """
 
     hygiene: RealtimeConfig
     sleep_chunk_s: float | None = LoopConfig().sleep_chunk_s
+    spin_margin_s: float = LoopConfig().spin_margin_s
 
 
 def loop_settings() -> dict[str, Setting]:
@@ -119,7 +125,10 @@ def loop_settings() -> dict[str, Setting]:
     return {
         "default": Setting(default),
         "one-sleep": Setting(default, sleep_chunk_s=None),
+        "sleep-100us": Setting(default, sleep_chunk_s=100e-6),
+        "spin": Setting(default, spin_margin_s=1.0 / LoopConfig().rate_hz),
         "gc-on": Setting(RealtimeConfig(disable_gc=False, freeze_gc=False)),
+        "mlock": Setting(RealtimeConfig(lock_memory=True)),
         "rt-sched": Setting(RealtimeConfig(cpus=cpus, fifo_priority=80, lock_memory=True)),
         "off": Setting(RealtimeConfig.off(), sleep_chunk_s=None),
     }
@@ -167,6 +176,7 @@ def run_sim(seconds: float, setting: Setting, record_states: int = 0) -> SimRun:
     loop = ControlLoop(behaviour, backend,
                        LoopConfig(realtime=True, hygiene=setting.hygiene,
                                   sleep_chunk_s=setting.sleep_chunk_s,
+                                  spin_margin_s=setting.spin_margin_s,
                                   capacity=int(seconds * 1000) + 100),
                        on_cycle=hook if record_states else None)
     try:
@@ -208,6 +218,7 @@ def run_settings(
         summary = merged.summary()
         summary["rounds"] = rounds
         summary["sleep_chunk_s"] = settings[name].sleep_chunk_s
+        summary["spin_margin_s"] = settings[name].spin_margin_s
         summary["phases_at_end"] = [run.phase_at_end for run in runs[name]]
         summary["solver_failures"] = sum(run.solver_failures for run in runs[name])
         summary["numpy_add7_ns"] = gauges[name]

@@ -140,7 +140,9 @@ class StepDiagnostics:
         cycle: Number of steps since construction or :meth:`Controller.reset`.
         status: The QP's :class:`~qpwipe.solver.SolveStatus`.
         iterations: Solver iterations.
-        solve_time_us, build_time_us, dynamics_time_us, step_time_us: timings [µs].
+        solve_time_us, build_time_us, dynamics_time_us, step_time_us: timings [µs]:
+            dynamics is the state check and Pinocchio's ``computeAllTerms``, build the tool
+            terms and the QP assembly, solve the solver's call, step the whole step.
         safe_fallback: True when the safe hold torque was returned instead of the QP's.
         failures: Total number of failed solves.
         tracking_error: Tool position error p_ref - p [m] and orientation error [rad], base.

@@ -153,7 +153,7 @@ class LoopConfig:
     realtime: bool = True
     late_policy: LatePolicy = LatePolicy.CATCH_UP
     spin_margin_s: float = 200e-6
-    sleep_chunk_s: float | None = 100e-6
+    sleep_chunk_s: float | None = 50e-6
     budget_s: float | None = None
     late_threshold_s: float | None = None
     hold_cycles: int = 1

@@ -14,14 +14,19 @@ def test_settings_differ_in_what_they_name() -> None:
     from qpwipe.realtime import RealtimeConfig
 
     settings = loop_settings()
-    assert list(settings) == ["default", "one-sleep", "gc-on", "rt-sched", "off"]
+    assert list(settings) == ["default", "one-sleep", "sleep-100us", "spin", "gc-on", "mlock",
+                              "rt-sched", "off"]
     default = settings["default"]
     # "default" is what a LoopConfig() uses
     assert default.hygiene == LoopConfig().hygiene == RealtimeConfig()
     assert default.sleep_chunk_s == LoopConfig().sleep_chunk_s is not None
+    assert default.spin_margin_s == LoopConfig().spin_margin_s
     assert settings["one-sleep"].hygiene == default.hygiene
     assert settings["one-sleep"].sleep_chunk_s is None
+    assert settings["sleep-100us"].sleep_chunk_s == 100e-6 != default.sleep_chunk_s
+    assert settings["spin"].spin_margin_s == 1.0 / LoopConfig().rate_hz
     assert not settings["gc-on"].hygiene.disable_gc
+    assert settings["mlock"].hygiene == RealtimeConfig(lock_memory=True)
     assert settings["rt-sched"].hygiene.fifo_priority == 80
     assert settings["off"].sleep_chunk_s is None and not settings["off"].hygiene.disable_gc
 
@@ -65,7 +70,10 @@ def test_franka_benchmark_through_the_stub(tmp_path: Path, capsys) -> None:
     assert main(["--backend", "franka", "--seconds", "3", "--configs", "default",
                  "--json", str(out)]) == 0
     run = json.loads(out.read_text())["runs"]["default"]
-    assert run["backend"] == "franka" and run["loop"]["sleep_chunk_s"] == 1e-4
+    from qpwipe.loop import LoopConfig
+
+    assert run["backend"] == "franka"
+    assert run["loop"]["sleep_chunk_s"] == LoopConfig().sleep_chunk_s == 50e-6
     if run["aborted"] is None:  # an abort (20 lost in a row) is a result too, never a crash
         # every state of the robot's 3 s is answered or counted as skipped (dropped by the
         # robot while the client was late); how many of each depends on the machine's load
