@@ -28,7 +28,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from qpwipe import _kernels
-from qpwipe._packed import Packed, PackedBool, PackedFloat
+from qpwipe._packed import Packed, PackedArray, PackedBool, PackedFloat
 from qpwipe._validation import finite_vector, nonnegative_float, positive_float
 from qpwipe.constraints import JointAccelerationBounds, TorqueBounds
 from qpwipe.dynamics import DynamicsTerms
@@ -145,7 +145,8 @@ class StepDiagnostics:
             terms and the QP assembly, solve the solver's call, step the whole step.
         safe_fallback: True when the safe hold torque was returned instead of the QP's.
         failures: Total number of failed solves.
-        tracking_error: Tool position error p_ref - p [m] and orientation error [rad], base.
+        tracking_error: Tool position error p_ref - p [m] and orientation error [rad], base,
+            at the last step's assembly.
         torque_upper_active, torque_lower_active: joints whose torque bound is active.
         acceleration_upper_active, acceleration_lower_active: joints at an acceleration bound.
         results: The built-in tasks' residuals, the force error and the QP's normal force, in
@@ -154,7 +155,7 @@ class StepDiagnostics:
         extra_residuals: The residuals of tasks added with ``Controller.add_task``, by name.
 
     The arrays are the controller's own (views, written in place by each step); the
-    residuals, errors and forces are those of the last successful solve.
+    residuals and forces in ``results`` are those of the last successful solve.
     """
 
     cycle: int = 0
@@ -303,9 +304,11 @@ class Controller(Packed):
     _friction_max_coefficient = PackedFloat()
     _sliding_speed_m_s = PackedFloat()
 
+    tau_d_prev = PackedArray()
+    """The last torque commanded without gravity [N m] (7,): the rate limit's memory."""
+    _limits_pack = PackedArray()
+
     # Views of the compiled path's buffers (see _bind_compiled_buffers)
-    tau_d_prev: NDArray[np.float64]
-    _limits_pack: NDArray[np.float64]
     _A7: NDArray[np.float64]
     _b7: NDArray[np.float64]
     _nJ: NDArray[np.float64]
@@ -392,12 +395,8 @@ class Controller(Packed):
             owner = self if owner_name == "controller" else getattr(self, owner_name)
             if attribute == "scalars":
                 owner.pack_scalars(view)
-                continue
-            current = getattr(owner, attribute)
-            if current.shape != view.shape:
-                raise RuntimeError(f"{key} has shape {current.shape}, the layout {view.shape}")
-            view[...] = current
-            setattr(owner, attribute, view)
+            else:
+                owner.pack_array(attribute, view)
         self._work = np.zeros(_kernels.WORK.size)
         work = _kernels.WORK.views(self._work)
         for name in ("A7", "b7", "nJ", "d", "a_des", "R_err", "wrench", "friction_force",

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from qpwipe import _kernels
-from qpwipe._packed import Packed, PackedBool, PackedFloat
+from qpwipe._packed import Packed, PackedArray, PackedBool, PackedFloat
 from qpwipe.controller import Controller
 from qpwipe.errors import QpwipeValueError
 from qpwipe.tasks import NormalForceTask
@@ -19,9 +19,11 @@ class _Gains(Packed):
     scalar_names: ClassVar[tuple[str, ...]] = ("kp", "on")
     kp = PackedFloat()
     on = PackedBool()
+    target = PackedArray()
 
     def __init__(self) -> None:
         self._init_scalars()
+        self.target = np.zeros(3)
 
 
 def test_packed_attributes_read_and_write_their_slot() -> None:
@@ -107,3 +109,55 @@ def test_the_controllers_tasks_live_in_its_parameter_buffer(robot) -> None:
     assert params[slot] == 0.9
     ctrl.tracking.v_ref[:] = [0.1, 0.2, 0.3]
     np.testing.assert_array_equal(views["tracking._vel_ref"][:3], [0.1, 0.2, 0.3])
+
+
+def test_a_packed_array_keeps_its_storage_when_assigned() -> None:
+    g = _Gains()
+    buffer = np.zeros(6)
+    g.pack_array("target", buffer[3:])
+    before = g.target
+    g.target = [1.0, 2.0, 3.0]  # type: ignore[assignment]
+    np.testing.assert_array_equal(buffer[3:], [1.0, 2.0, 3.0])
+    assert g.target is before and np.shares_memory(g.target, buffer)
+    with pytest.raises(QpwipeValueError, match=r"target must have shape \(3,\), got \(2,\)"):
+        g.target = np.zeros(2)
+    with pytest.raises(QpwipeValueError, match="target must be an array of numbers"):
+        g.target = ["a", "b", "c"]  # type: ignore[assignment]
+    np.testing.assert_array_equal(buffer[3:], [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match=r"has shape \(3,\), got a float64 view of shape"):
+        g.pack_array("target", buffer[:2])
+    with pytest.raises(TypeError, match="kp is not a PackedArray"):
+        g.pack_array("kp", buffer[:1])
+    fresh = _Gains.__new__(_Gains)
+    with pytest.raises(AttributeError, match="target is not set yet"):
+        _ = fresh.target
+    with pytest.raises(QpwipeValueError, match="must be a float64 array, got int64"):
+        fresh.target = np.zeros(3, dtype=np.int64)
+
+
+def test_a_scalar_set_before_the_storage_exists_creates_it() -> None:
+    """A Task subclass may set a gain before calling Task.__init__."""
+    g = _Gains.__new__(_Gains)
+    assert g.kp == 0.0
+    g.kp = 4.0
+    g._init_scalars()  # keeps what was set
+    assert g.kp == 4.0
+
+
+def test_assigning_a_task_array_reaches_the_compiled_path(robot) -> None:
+    """``task.p_ref = ...`` copies into the parameter buffer instead of rebinding the name, so
+    the step tracks the new reference (a rebinding would leave the buffer's old value)."""
+    ctrl = Controller(robot)
+    views = _kernels.PARAMS.views(ctrl._params)
+    ctrl.tracking.p_ref = np.array([0.4, 0.1, 0.3])
+    ctrl.posture.q_ref = robot.q_home + 0.1
+    ctrl.tau_d_prev = np.ones(7)
+    np.testing.assert_array_equal(views["tracking.p_ref"], [0.4, 0.1, 0.3])
+    np.testing.assert_array_equal(views["posture.q_ref"], robot.q_home + 0.1)
+    np.testing.assert_array_equal(views["controller.tau_d_prev"], np.ones(7))
+    from qpwipe.state import RobotState
+
+    ctrl.tau_d_prev = np.zeros(7)
+    ctrl.step(RobotState.from_values(robot.q_home))
+    np.testing.assert_allclose(ctrl.diagnostics.tracking_error[:3],
+                               [0.4, 0.1, 0.3] - ctrl.terms.position, atol=1e-12)

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qpwipe import _kernels
-from qpwipe._packed import PackedBool, PackedFloat
+from qpwipe._packed import PackedArray, PackedBool, PackedFloat
 from qpwipe._validation import finite_vector, nonnegative_float, positive_float
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.errors import QpwipeValueError
@@ -63,6 +63,8 @@ class NormalForceTask(Task):
     reference_force_n = PackedFloat()
     """The PI law's force reference at the last cycle [N] (0 while inactive)."""
     _integral = PackedFloat()
+    normal = PackedArray()
+    """Board normal (3,), base frame, unit, pointing out of the board; see :meth:`set_normal`."""
 
     def __init__(
         self,

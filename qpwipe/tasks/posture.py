@@ -6,7 +6,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qpwipe import _kernels
-from qpwipe._packed import PackedFloat
+from qpwipe._packed import PackedArray, PackedFloat
 from qpwipe._validation import finite_vector, nonnegative_float
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.state import RobotState
@@ -28,6 +28,9 @@ class PostureTask(Task):
     scalar_names = _kernels.POSTURE_SCALARS
     kp = PackedFloat()
     kd = PackedFloat()
+    q_ref = PackedArray()
+    """Reference configuration [rad] (7,) (assigning copies into it)."""
+    b = PackedArray()
 
     def __init__(
         self,

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qpwipe import _kernels
-from qpwipe._packed import Packed, PackedFloat
+from qpwipe._packed import Packed, PackedArray, PackedFloat
 from qpwipe._validation import nonnegative_float
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.state import RobotState
@@ -50,6 +50,7 @@ class Task(Packed, abc.ABC):
     scalar_names: ClassVar[tuple[str, ...]] = _kernels.TASK_SCALARS
     weight = PackedFloat()
     """Weight of the task in the QP cost (>= 0)."""
+    _error = PackedArray()
 
     def __init__(self, name: str, weight: float, rows: int) -> None:
         self._init_scalars()

@@ -7,7 +7,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from qpwipe import _kernels
-from qpwipe._packed import PackedFloat
+from qpwipe._packed import PackedArray, PackedFloat
 from qpwipe._validation import finite_matrix, finite_vector, nonnegative_float
 from qpwipe.dynamics import DynamicsTerms
 from qpwipe.errors import QpwipeValueError
@@ -54,6 +54,18 @@ class CartesianTrackingTask(Task):
     kd_rot = PackedFloat()
     ki_pos = PackedFloat()
     integral_limit_m_s = PackedFloat()
+    p_ref = PackedArray()
+    """Reference position [m] (3,), base frame (assigning copies into it)."""
+    R_ref = PackedArray()
+    """Reference orientation (3, 3), base frame (assigning copies into it)."""
+    selection_rotation = PackedArray()
+    """The selection frame's axes in the base frame (3, 3); see :meth:`set_selection`."""
+    _vel_ref = PackedArray()
+    _acc_ref = PackedArray()
+    _sqrt_w = PackedArray()
+    _kp6 = PackedArray()
+    _kd6 = PackedArray()
+    _integral = PackedArray()
 
     def __init__(
         self,
