@@ -12,6 +12,8 @@ Sections and the dataclass each one fills:
 ``[perturbation]`` :class:`qpwipe.scene.Perturbation` (sim robot against the model)
 ``[sensor]``       :class:`qpwipe.backends.mujoco.ForceSensorConfig` (f_ext noise, filter)
 ``[run]``          :class:`RunConfig` (which controller and backend)
+``[realtime]``     :class:`qpwipe.realtime.RealtimeConfig` (the loop's real-time hygiene:
+                   GC, CPU affinity, SCHED_FIFO, memory lock)
 =================  ====================================================================
 
 ``qpwipe wipe --print-config`` prints the default file. An unknown section or key, or a bad
@@ -34,6 +36,7 @@ from qpwipe.controller import ControllerConfig
 from qpwipe.errors import ConfigError, QpwipeValueError
 from qpwipe.impedance import ImpedanceConfig
 from qpwipe.model import PadGeometry, RobotModel
+from qpwipe.realtime import RealtimeConfig
 from qpwipe.scene import Perturbation, SceneConfig
 from qpwipe.solver import SolverSettings
 from qpwipe.wiping import WipingConfig
@@ -86,6 +89,7 @@ class Scenario:
     scene: SceneConfig = field(default_factory=SceneConfig)
     sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
     run: RunConfig = field(default_factory=RunConfig)
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
 
     def replace(self, section: str, **values: Any) -> Scenario:
         """A copy with ``values`` changed in ``section`` (validated like a file)."""
@@ -106,6 +110,7 @@ _SECTIONS: dict[str, type] = {
     "perturbation": Perturbation,
     "sensor": ForceSensorConfig,
     "run": RunConfig,
+    "realtime": RealtimeConfig,
 }
 # Fields filled from other sections (nested dataclasses) or not settable from a file.
 _NESTED = {
@@ -171,6 +176,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         scene=_build("scene", get("scene"), {"pad": pad, "perturbation": perturbation}),
         sensor=_build("sensor", get("sensor")),
         run=_build("run", get("run")),
+        realtime=_build("realtime", get("realtime")),
     )
     check_feasibility(scenario)
     return scenario
@@ -258,6 +264,8 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, dict[str, Any]]:
             value = getattr(obj, name)
             if value is None:
                 continue
+            if isinstance(value, frozenset):
+                value = sorted(value)
             if isinstance(value, tuple):
                 value = [list(v) if isinstance(v, tuple) else v for v in value]
             out[name] = value
@@ -265,6 +273,7 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, dict[str, Any]]:
 
     return {
         "run": table(scenario.run, "run"),
+        "realtime": table(scenario.realtime, "realtime"),
         "task": table(scenario.task, "task"),
         "controller": table(scenario.controller, "controller"),
         "solver": table(scenario.controller.solver, "solver"),
@@ -297,6 +306,15 @@ def scenario_to_toml(scenario: Scenario | None = None) -> str:
     for section, values in data.items():
         lines.append("")
         lines.append(f"[{section}]")
+        lines.extend(_SECTION_NOTES.get(section, ()))
         for key, value in values.items():
             lines.append(f"{key} = {_toml_value(value)}")
     return "\n".join(lines) + "\n"
+
+
+_SECTION_NOTES = {
+    "realtime": (
+        "# also: cpus = [1] (pin the loop's thread), fifo_priority = 80 (SCHED_FIFO); a measure",
+        "# the process may not take is reported and the run goes on (strict = true: an error)",
+    ),
+}

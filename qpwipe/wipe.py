@@ -327,7 +327,8 @@ def run_wipe(
         backend: Use this backend instead of building one from the scenario; closed at the end.
         progress: Called with one line per phase change and per event (None: silent).
         figures: Write the PNG figures (with ``out_dir``).
-        hygiene: Real-time hygiene of the loop (defaults: GC frozen and disabled).
+        hygiene: Real-time hygiene of the loop (default: the scenario's ``[realtime]``, which
+            freezes and disables the GC).
 
     Returns:
         A :class:`WipeResult`. An exception or Ctrl-C still writes the files of what ran (the
@@ -379,7 +380,7 @@ def run_wipe(
         loop = ControlLoop(
             behaviour, backend,
             LoopConfig(realtime=realtime, capacity=capacity,
-                       hygiene=hygiene if hygiene is not None else RealtimeConfig()),
+                       hygiene=hygiene if hygiene is not None else scenario.realtime),
             on_cycle=hook,
         )
         try:
@@ -401,7 +402,8 @@ def run_wipe(
             if report is not None:
                 s = report.summary(skip_first=100)
                 metrics["loop"] = {k: s[k] for k in ("compute_us", "period_us", "misses",
-                                                     "miss_fraction", "longest_miss_run")
+                                                     "miss_fraction", "longest_miss_run",
+                                                     "realtime")
                                    if k in s}
             metrics["targets_met"] = check_targets(metrics)
             if out is not None:
@@ -441,6 +443,10 @@ def format_summary(metrics: dict[str, Any]) -> str:
         lines.append(f"{key:24s} {text:>12s}  {op} {bound}  {flag}")
     lines.append(f"{'sim_time_s':24s} {metrics.get('sim_time_s', 0.0):12.3f}")
     lines.append(f"{'wall_time_s':24s} {metrics.get('wall_time_s', 0.0):12.3f}")
+    hygiene = metrics.get("loop", {}).get("realtime") or {}
+    if hygiene.get("refused"):
+        refused = "; ".join(f"{name}: {why}" for name, why in hygiene["refused"].items())
+        lines.append(f"real-time measures refused (the run went on without them): {refused}")
     if metrics.get("fault_reason"):
         lines.append(f"fault: {metrics['fault_reason']}")
     if metrics.get("interrupted"):

@@ -13,7 +13,7 @@ from qpwipe.cli import main as cli_main
 from qpwipe.errors import ConfigError
 from qpwipe.limits import PANDA_LIMITS
 from qpwipe.scenario import load_scenario, scenario_from_dict, scenario_to_toml
-from qpwipe.wipe import TARGETS, check_targets, run_wipe
+from qpwipe.wipe import TARGETS, check_targets, format_summary, run_wipe
 from qpwipe.wiping import Phase
 
 SHORT = {"task": {"laps": 1, "lap_duration_s": 4.0, "force_ramp_s": 0.3, "done_hold_s": 0.2,
@@ -104,6 +104,9 @@ def test_interrupted_run_leaves_readable_output(tmp_path, exc) -> None:
         ({"run": {"controller": "pid"}}, "run.controller"),
         ({"controller": {"kp_pos": "stiff"}}, "controller.kp_pos"),
         ({"task": {"radius_m": 0.35}}, "task.radius_m"),
+        ({"realtime": {"fifo_priority": 0}}, "realtime.fifo_priority"),
+        ({"realtime": {"cpus": [-1]}}, "realtime.cpus"),
+        ({"realtime": {"gc": False}}, "realtime.gc"),
     ],
 )
 def test_bad_configuration_is_rejected_with_the_key_named(data, key) -> None:
@@ -126,3 +129,29 @@ def test_cli_rejects_bad_config_before_anything_moves(tmp_path, capsys) -> None:
     assert cli_main(["wipe", "--config", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "task.laps" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_realtime_section_sets_the_loops_hygiene(tmp_path) -> None:
+    """``[realtime]`` round-trips through TOML and is what the job's loop applies; a measure
+    the process may not take (a CPU that does not exist) is reported and the run goes on."""
+    import os
+    import tomllib
+
+    from qpwipe.realtime import RealtimeConfig
+
+    rt = scenario_from_dict({"realtime": {"cpus": [1, 0], "fifo_priority": 80,
+                                          "lock_memory": True}})
+    assert rt.realtime == RealtimeConfig(cpus={0, 1}, fifo_priority=80, lock_memory=True)
+    assert scenario_from_dict(tomllib.loads(scenario_to_toml(rt))) == rt
+    data = {"realtime": {"cpus": [4095], "disable_gc": False, "freeze_gc": False},
+            "run": {"max_duration_s": 0.3}}
+    scenario = scenario_from_dict(data)
+    assert scenario_from_dict(tomllib.loads(scenario_to_toml(scenario))) == scenario
+    affinity = os.sched_getaffinity(0)
+    result = run_wipe(scenario, figures=False)
+    hygiene = result.metrics["loop"]["realtime"]
+    assert "cpu_affinity" in hygiene["refused"]
+    assert not any(name.startswith("gc") for name in hygiene["applied"])
+    assert os.sched_getaffinity(0) == affinity
+    assert "real-time measures refused" in format_summary(result.metrics)
+    assert result.metrics["sim_time_s"] == pytest.approx(0.3, abs=0.01)
