@@ -18,7 +18,14 @@ fraction) and the longest run of consecutive misses (the robot stops after 20). 
 * ``gc-on``: as ``default``, but the garbage collector left running;
 * ``mlock``: ``default`` plus the process's memory locked (``mlockall``);
 * ``rt-sched``: ``default`` plus SCHED_FIFO 80, pinned to one CPU, memory locked;
-* ``off``: none of the measures (GC running, one sleep per wait).
+* ``off``: none of the measures (GC running, one sleep per wait);
+* ``host``: ``default``'s schedule, waits and hygiene with no controller and no simulation: each
+  cycle's work is a spin of 100 µs on the clock (about the wiping step's median). Its misses
+  and period maxima are the host's share (the hypervisor taking the vCPU away), which no
+  controller code can remove; read the other settings against it.
+
+Every run also records the time the hypervisor gave this VM's vCPUs to other tenants during
+it (``steal_ms``, the ``steal`` column of ``/proc/stat``, summed over the CPUs).
 
 With ``--rounds R`` each setting runs ``R`` times for ``seconds / R``, the settings taking
 turns (in a rotating order), so that a change of the shared host's speed hits them alike; the
@@ -50,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from qpwipe.backends.base import Backend, TorqueConvention
 from qpwipe.backends.mujoco import MujocoBackend
 from qpwipe.controller import Controller
 from qpwipe.errors import QpwipeValueError
@@ -57,7 +65,7 @@ from qpwipe.loop import ControlLoop, LoopConfig, LoopReport, merge_reports
 from qpwipe.model import RobotModel
 from qpwipe.realtime import RealtimeConfig
 from qpwipe.scenario import Scenario
-from qpwipe.state import RobotState
+from qpwipe.state import RobotState, TorqueCommand
 from qpwipe.wiping import Board, WipingBehaviour
 
 
@@ -110,11 +118,14 @@ class Setting:
         hygiene: GC, affinity, SCHED_FIFO and memory lock around the run.
         sleep_chunk_s: ``LoopConfig.sleep_chunk_s`` [s] (None: one sleep per wait).
         spin_margin_s: ``LoopConfig.spin_margin_s`` [s] (a whole period: never sleep).
+        host_work_s: None for the wiping task; else the host baseline: no controller and no
+            simulation, each cycle's work a spin of this long [s] on the clock.
     """
 
     hygiene: RealtimeConfig
     sleep_chunk_s: float | None = LoopConfig().sleep_chunk_s
     spin_margin_s: float = LoopConfig().spin_margin_s
+    host_work_s: float | None = None
 
 
 def loop_settings() -> dict[str, Setting]:
@@ -131,7 +142,69 @@ def loop_settings() -> dict[str, Setting]:
         "mlock": Setting(RealtimeConfig(lock_memory=True)),
         "rt-sched": Setting(RealtimeConfig(cpus=cpus, fifo_priority=80, lock_memory=True)),
         "off": Setting(RealtimeConfig.off(), sleep_chunk_s=None),
+        "host": Setting(default, host_work_s=HOST_WORK_S),
     }
+
+
+HOST_WORK_S = 100e-6
+"""The host baseline's work per cycle [s]: about the in-loop median of the wiping step."""
+
+
+def cpu_steal_ms() -> float | None:
+    """Time the hypervisor has run other tenants on this VM's vCPUs since boot, summed over
+    the CPUs [ms] (the ``steal`` column of ``/proc/stat``); None where it is not reported."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        ticks = int(fields[8])
+    except (OSError, IndexError, ValueError):
+        return None
+    if fields[0] != "cpu":
+        return None
+    return ticks * 1000.0 / os.sysconf("SC_CLK_TCK")
+
+
+class _SpinController:
+    """The host baseline's controller: each step spins ``work_s`` [s] on the clock and commands
+    zero torque. It measures the loop and the host, not a control law."""
+
+    def __init__(self, work_s: float) -> None:
+        self.command = TorqueCommand()
+        self.command.safe = True
+        self._work_ns = round(work_s * 1e9)
+
+    def step(self, state: RobotState) -> Any:
+        end = time.perf_counter_ns() + self._work_ns
+        while time.perf_counter_ns() < end:
+            pass
+        return self.command.tau_total
+
+    def hold(self, state: RobotState) -> Any:
+        return self.command.tau_total
+
+
+class _ClockOnly(Backend):
+    """The host baseline's backend: a lockstep clock with an arm at rest (no physics runs;
+    ``write`` only advances the clock by one period)."""
+
+    torque_convention = TorqueConvention.TOTAL
+    paces_itself = False
+
+    def __init__(self) -> None:
+        self._state = RobotState()
+
+    def read(self) -> RobotState:
+        return self._state
+
+    def write(self, command: TorqueCommand) -> None:
+        self._state.t += self.period_s
+
+    def reset(self, q: Any = None) -> RobotState:
+        self._state.t = 0.0
+        return self._state
+
+    def close(self) -> None:
+        pass
 
 
 def wiping_scenario(seconds: float) -> Scenario:
@@ -155,7 +228,10 @@ class SimRun:
 
 def run_sim(seconds: float, setting: Setting, record_states: int = 0) -> SimRun:
     """The wiping task for ``seconds`` [s] in real time under ``setting``, recording up to
-    ``record_states`` states (of the WIPE phase when it gets there) for :func:`throughput`."""
+    ``record_states`` states (of the WIPE phase when it gets there) for :func:`throughput`;
+    the host baseline instead when ``setting.host_work_s`` is set."""
+    if setting.host_work_s is not None:
+        return _run_host(seconds, setting, setting.host_work_s)
     scenario = wiping_scenario(seconds)
     robot = RobotModel(pad=scenario.scene.pad)
     controller = Controller(robot, scenario.controller)
@@ -187,6 +263,15 @@ def run_sim(seconds: float, setting: Setting, record_states: int = 0) -> SimRun:
                   recorded or early, "WIPE" if recorded else "before WIPE")
 
 
+def _run_host(seconds: float, setting: Setting, work_s: float) -> SimRun:
+    loop = ControlLoop(_SpinController(work_s), _ClockOnly(),
+                       LoopConfig(realtime=True, hygiene=setting.hygiene,
+                                  sleep_chunk_s=setting.sleep_chunk_s,
+                                  spin_margin_s=setting.spin_margin_s,
+                                  capacity=int(seconds * 1000) + 100))
+    return SimRun(loop.run(duration_s=seconds), "-", 0, [], "-")
+
+
 def run_settings(
     seconds: float, names: list[str], rounds: int = 1, skip_first: int = 200,
     record_states: int = 2000,
@@ -205,11 +290,16 @@ def run_settings(
         )
     runs: dict[str, list[SimRun]] = {name: [] for name in names}
     gauges: dict[str, list[float]] = {name: [] for name in names}
+    steals: dict[str, list[float | None]] = {name: [] for name in names}
     states: list[RobotState] = []
     for r in range(rounds):
         for name in names[r % len(names):] + names[:r % len(names)]:
             gauges[name].append(_numpy_call_ns(repeat=3))
+            steal_before = cpu_steal_ms()
             run = run_sim(seconds / rounds, settings[name], 0 if states else record_states)
+            steal_after = cpu_steal_ms()
+            steals[name].append(None if steal_before is None or steal_after is None
+                                else steal_after - steal_before)
             states = states or run.states
             runs[name].append(run)
     summaries: dict[str, dict[str, Any]] = {}
@@ -222,6 +312,8 @@ def run_settings(
         summary["phases_at_end"] = [run.phase_at_end for run in runs[name]]
         summary["solver_failures"] = sum(run.solver_failures for run in runs[name])
         summary["numpy_add7_ns"] = gauges[name]
+        summary["steal_ms"] = steals[name]
+        summary["host_work_s"] = settings[name].host_work_s
         summaries[name] = summary
     return summaries, states
 

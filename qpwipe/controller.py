@@ -203,6 +203,8 @@ class StepDiagnostics:
         return float(self.results[_RESULT_COMMANDED_FORCE])
 
 
+_DIAGNOSTIC_SCALARS = ("cycle", "status", "iterations", "solve_time_us", "build_time_us",
+                       "dynamics_time_us", "step_time_us", "safe_fallback", "failures")
 _BUILTIN_TASKS = ("tracking", "force", "posture", "regularization")
 _RESULT_FORCE_ERROR = _kernels.RESULTS_NAMES.index("force_error_n")
 _RESULT_COMMANDED_FORCE = _kernels.RESULTS_NAMES.index("commanded_force_n")
@@ -483,6 +485,74 @@ class Controller(Packed):
             task.reset()
         self._wrench_filtered = False
         self.diagnostics.cycle = 0
+
+    def warm_up(
+        self,
+        state: RobotState,
+        steps: int = 3,
+        reference: tuple[NDArray[np.float64], ...] | None = None,
+    ) -> None:
+        """Pay the first-call costs before the first cycle, leaving the controller as it was.
+
+        The first :meth:`step` of a process costs 1-2 ms instead of tens of µs: Pinocchio's,
+        numba's and proxsuite's first calls (proxsuite's ``init`` allocates and factorises),
+        cold caches. A control loop calls this once before its first tick
+        (:attr:`qpwipe.loop.LoopConfig.warm_up_steps`), so that cost is not a missed cycle.
+
+        Runs ``steps`` steps on ``state`` tracking ``reference`` (each from the controller's
+        state on entry: the same QP every time), then restores every gain, reference,
+        integrator, the rate limiter's memory, the wrench filter, the command and the
+        diagnostics. The solver stays initialised and warm-starts the first real step from the
+        warm-up's solution: when ``reference`` is the first cycle's, that is the first QP's
+        own solution, found again in one iteration. Tasks added with :meth:`add_task` keep what
+        their own ``update`` did in the warm-up steps.
+
+        Args:
+            state: A state like the first cycle's (e.g. ``Backend.peek()``).
+            steps: Warm-up steps (>= 1).
+            reference: The tool reference of the first cycle, base frame: ``(p [m], v [m/s],
+                a [m/s^2], R (3x3), w [rad/s], dw [rad/s^2])``; None holds the tool's pose
+                at ``state`` at rest.
+
+        Raises:
+            InvalidStateError: ``state`` is unusable (see :meth:`step`); nothing is changed.
+            QpwipeValueError: ``steps`` is not an int >= 1, or ``reference`` is malformed.
+        """
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise QpwipeValueError(f"warm_up: steps must be an int >= 1, got {steps!r}")
+        if reference is not None and (not isinstance(reference, tuple) or len(reference) != 6):
+            raise QpwipeValueError(
+                "warm_up: reference must be a tuple (p, v, a, R, w, dw), got "
+                f"{type(reference).__name__}"
+            )
+        self.check_state(state)
+        buffers = [(b, b.copy()) for b in (self._params, self._work, self._command_buffer,
+                                           self._active)]
+        safe = self.command.safe
+        has_reference = self.tracking.has_reference
+        diag = self.diagnostics
+        saved = {name: getattr(diag, name) for name in _DIAGNOSTIC_SCALARS}
+        extra_residuals = dict(diag.extra_residuals)
+        try:
+            if reference is None:
+                pose = self.robot.tool_pose(state.q)
+                self.tracking.set_reference(pose.translation, rotation=pose.rotation)
+            else:
+                p, v, a, R, w, dw = reference
+                self.tracking.set_reference(p, v, a, R, w, dw)
+            held = self._params.copy()
+            for _ in range(steps):
+                self._params[:] = held  # every warm-up step solves the same QP
+                self.step(state)
+        finally:
+            for buffer, copy in buffers:
+                buffer[...] = copy
+            self.command.safe = safe
+            self.tracking.has_reference = has_reference
+            for name, value in saved.items():
+                setattr(diag, name, value)
+            diag.extra_residuals.clear()
+            diag.extra_residuals.update(extra_residuals)
 
     # ----------------------------------------------------------------- the 1 kHz path
     def check_state(self, state: RobotState) -> None:

@@ -147,6 +147,12 @@ class LoopConfig:
             The arrays take 73 bytes a cycle (with ``max_cycles``, that many cycles).
         handle_signals: Install SIGINT/SIGTERM handlers while running (main thread only).
         hygiene: The :class:`~qpwipe.realtime.RealtimeConfig` applied around the run.
+        warm_up_steps: Before the first tick, call ``controller.warm_up(state, steps)`` with
+            this many steps on ``backend.peek()``'s state, when the controller has
+            ``warm_up`` and the backend can give a state without starting its motion
+            (:meth:`qpwipe.controller.Controller.warm_up`: the first step of a process costs
+            1-2 ms of first calls, a missed cycle); 0 switches it off. Its time is
+            ``LoopReport.warm_up_ns``.
     """
 
     rate_hz: float = 1000.0
@@ -161,6 +167,7 @@ class LoopConfig:
     capacity: int = 100_000
     handle_signals: bool = True
     hygiene: RealtimeConfig = field(default_factory=RealtimeConfig)
+    warm_up_steps: int = 3
 
     def __post_init__(self) -> None:
         positive_float("LoopConfig.rate_hz", self.rate_hz)
@@ -177,6 +184,7 @@ class LoopConfig:
             )
         _check_int("LoopConfig.hold_cycles", self.hold_cycles, minimum=0)
         _check_int("LoopConfig.capacity", self.capacity, minimum=1)
+        _check_int("LoopConfig.warm_up_steps", self.warm_up_steps, minimum=0)
         if not isinstance(self.hygiene, RealtimeConfig):
             raise QpwipeValueError(
                 f"LoopConfig.hygiene must be a RealtimeConfig, got {self.hygiene!r}"
@@ -246,6 +254,8 @@ class LoopReport:
         nominal_period_ns, budget_ns, late_threshold_ns: The timing parameters in force.
         pacing, late_policy: See :class:`Pacing` and :class:`LatePolicy`.
         realtime: What the real-time section applied, refused and restored.
+        warm_up_ns: Time of the controller's warm-up before the first tick (0: none ran;
+            see ``LoopConfig.warm_up_steps``).
     """
 
     start_ns: NDArray[np.int64]
@@ -278,6 +288,7 @@ class LoopReport:
     pacing: Pacing
     late_policy: LatePolicy
     realtime: RealtimeStatus
+    warm_up_ns: int = 0
 
     @property
     def recorded(self) -> int:
@@ -343,6 +354,7 @@ class LoopReport:
             "exception_cycle": self.exception_cycle,
             "finished": self.finished,
             "realtime": self.realtime.as_dict(),
+            "warm_up_us": self.warm_up_ns * 1e-3,
         }
 
 
@@ -494,6 +506,7 @@ class ControlLoop:
         self.on_cycle = on_cycle
         self._signal_flag = [0]  # set by the signal handler / request_stop, read once per cycle
         self._running = False
+        self._warm_up_ns = 0
 
     @property
     def pacing(self) -> Pacing:
@@ -542,7 +555,10 @@ class ControlLoop:
             raise QpwipeValueError("ControlLoop.run is already running")
         self._running = True
         self._signal_flag[0] = 0
+        self._warm_up_ns = 0
         try:
+            # before the GC freeze, so what the warm-up leaves is frozen too
+            self._warm_up_ns = self._warm_up()
             previous_handlers = self._install_signal_handlers()
             try:
                 with realtime_section(self.config.hygiene) as status:
@@ -551,6 +567,21 @@ class ControlLoop:
                 self._restore_signal_handlers(previous_handlers)
         finally:
             self._running = False
+
+    def _warm_up(self) -> int:
+        """The controller's warm-up (``LoopConfig.warm_up_steps``); returns its time [ns]."""
+        steps = self.config.warm_up_steps
+        warm_up = getattr(self.controller, "warm_up", None)
+        if not steps or not callable(warm_up):
+            return 0
+        state = self.backend.peek()
+        if state is None:
+            logger.info("%s gives no state before its motion starts: no warm-up",
+                        type(self.backend).__name__)
+            return 0
+        start = time.perf_counter_ns()
+        warm_up(state, steps)
+        return time.perf_counter_ns() - start
 
     def _install_signal_handlers(self) -> dict[int, Any]:
         previous: dict[int, Any] = {}
@@ -885,6 +916,7 @@ class ControlLoop:
             pacing=timing.pacing,
             late_policy=self.config.late_policy,
             realtime=status,
+            warm_up_ns=self._warm_up_ns,
         )
 
 

@@ -189,6 +189,8 @@ class ReferenceSink(Protocol):
 
     def hold(self, state: RobotState) -> NDArray[np.float64]: ...
 
+    def warm_up(self, state: RobotState, steps: int, reference: _Arrays) -> None: ...
+
     def solver_failed(self) -> bool: ...
 
     def reference_arrays(self) -> tuple[NDArray[np.float64], ...] | None:
@@ -234,6 +236,9 @@ class QPSink:
     def hold(self, state: RobotState) -> NDArray[np.float64]:
         return self.controller.hold(state)
 
+    def warm_up(self, state: RobotState, steps: int, reference: _Arrays) -> None:
+        self.controller.warm_up(state, steps, reference)
+
     def solver_failed(self) -> bool:
         return self.controller.diagnostics.safe_fallback
 
@@ -275,6 +280,9 @@ class ImpedanceSink:
 
     def hold(self, state: RobotState) -> NDArray[np.float64]:
         return self.controller.hold(state)
+
+    def warm_up(self, state: RobotState, steps: int, reference: _Arrays) -> None:
+        """Nothing: the impedance law is a few numpy calls with no first-call cost to speak of."""
 
     def solver_failed(self) -> bool:
         return False
@@ -467,6 +475,22 @@ class WipingBehaviour:
         return f"joint {j + 1} velocity {state.dq[j]:.4f} rad/s beyond its limit"
 
     # ---------------------------------------------------------------- the cycle
+    def warm_up(self, state: RobotState, steps: int = 3) -> None:
+        """Pay the first cycle's first-call costs before it: plan and sample a throw-away
+        approach segment from ``state`` (the first cycle plans the real one), then the
+        controller's warm-up on that first reference
+        (:meth:`qpwipe.controller.Controller.warm_up`; nothing for the impedance baseline).
+        The behaviour's phase, events, plan and references are not touched."""
+        terms = self.controller.terms
+        terms.update(state.q, state.dq)
+        cfg = self.config
+        segment = _PoseSegment(terms.position.copy(), self.hover_point, terms.rotation.copy(),
+                               self.wipe_rotation, cfg.approach_velocity_m_s,
+                               cfg.approach_acceleration_m_s2, state.t)
+        first = (np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3))
+        segment.sample(state.t, *first)
+        self.sink.warm_up(state, steps, first)
+
     def step(self, state: RobotState) -> NDArray[np.float64]:
         """Advance the state machine, set references, and compute this cycle's torque [N m]."""
         t = state.t

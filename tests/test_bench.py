@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
+
+import pytest
 
 from qpwipe.bench import loop_settings
 from qpwipe.cli.bench import main
@@ -15,7 +18,7 @@ def test_settings_differ_in_what_they_name() -> None:
 
     settings = loop_settings()
     assert list(settings) == ["default", "one-sleep", "sleep-100us", "spin", "gc-on", "mlock",
-                              "rt-sched", "off"]
+                              "rt-sched", "off", "host"]
     default = settings["default"]
     # "default" is what a LoopConfig() uses
     assert default.hygiene == LoopConfig().hygiene == RealtimeConfig()
@@ -29,14 +32,20 @@ def test_settings_differ_in_what_they_name() -> None:
     assert settings["mlock"].hygiene == RealtimeConfig(lock_memory=True)
     assert settings["rt-sched"].hygiene.fifo_priority == 80
     assert settings["off"].sleep_chunk_s is None and not settings["off"].hygiene.disable_gc
+    # the host baseline: default's schedule and hygiene, a fixed spin instead of the task
+    host = settings["host"]
+    assert (host.hygiene, host.sleep_chunk_s, host.spin_margin_s) == (
+        default.hygiene, default.sleep_chunk_s, default.spin_margin_s)
+    assert host.host_work_s == 100e-6
+    assert all(s.host_work_s is None for name, s in settings.items() if name != "host")
 
 
 def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
     out = tmp_path / "loop.json"
-    assert main(["--seconds", "2", "--rounds", "2", "--configs", "default", "one-sleep",
+    assert main(["--seconds", "2", "--rounds", "2", "--configs", "default", "one-sleep", "host",
                  "--throughput-seconds", "0.3", "--json", str(out)]) == 0
     results = json.loads(out.read_text())
-    assert set(results["runs"]) == {"default", "one-sleep"}
+    assert set(results["runs"]) == {"default", "one-sleep", "host"}
     for name, run in results["runs"].items():
         # two rounds of 1 s each, their first 200 cycles left out of the percentiles
         assert run["cycles"] == 2000 and run["summarised"] == 1600, name
@@ -45,7 +54,13 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
             assert run["compute_us"][key] > 0.0
         assert 0 <= run["misses"] <= run["cycles"]
         assert run["solver_failures"] == 0
+        assert len(run["steal_ms"]) == 2
+        assert all(v is None or v >= 0.0 for v in run["steal_ms"])
     assert results["runs"]["one-sleep"]["sleep_chunk_s"] is None
+    host = results["runs"]["host"]
+    assert host["host_work_s"] == 100e-6 and results["runs"]["default"]["host_work_s"] is None
+    assert host["compute_us"]["p50"] >= 100.0  # each cycle's work spins 100 us at least
+    assert results["runs"]["default"]["warm_up_us"] > 0.0 and host["warm_up_us"] == 0.0
     assert results["throughput"]["steps"] > 0
     assert results["machine"]["numpy_add7_ns"] > 0.0
     printed = capsys.readouterr().out
@@ -111,3 +126,17 @@ def test_step_latency_benchmark_runs(tmp_path: Path) -> None:
     text = json.dumps(results)
     for name in ("qpwipe", "qpsolvers-proxqp", "init-every-cycle", "impedance"):
         assert name in text
+
+
+def test_cpu_steal_reads_proc_stat() -> None:
+    from qpwipe.bench import cpu_steal_ms
+
+    first = cpu_steal_ms()
+    if first is None:
+        pytest.skip("this kernel reports no steal time in /proc/stat")
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    assert fields[0] == "cpu"
+    tick_ms = 1000.0 / os.sysconf("SC_CLK_TCK")
+    assert first == pytest.approx(int(fields[8]) * tick_ms, abs=10 * tick_ms)
+    again = cpu_steal_ms()
+    assert again is not None and again >= first  # a counter since boot

@@ -310,3 +310,68 @@ def test_vectorised_bounds_match_a_scalar_reference() -> None:
                      (-np.sqrt(2 * ab * max(d_lo, 0.0)) - dq[j]) / DT)
             assert up[j] == pytest.approx(u, rel=1e-9, abs=1e-6)
             assert lo[j] == pytest.approx(min(lw, u), rel=1e-9, abs=1e-6)
+
+
+def test_warm_up_leaves_the_controller_as_it_was(robot) -> None:
+    """A controller warmed up before its first step, and again halfway through a contact
+    (integrators and the wrench filter running), answers every state as one never warmed up."""
+    pose = robot.tool_pose(robot.q_home)
+    wall_z = pose.translation[2] - 0.003
+
+    def wall(tool: pin.SE3, twist: np.ndarray) -> np.ndarray:
+        wrench = np.zeros(6)
+        depth = wall_z - tool.translation[2]
+        if depth > 0.0:
+            wrench[2] = max(5000.0 * depth - 30.0 * twist[2], 0.0)
+        return wrench
+
+    plain, warmed = Controller(robot), Controller(robot)
+    plant = PinocchioBackend(robot, environment=wall, substeps=8)
+    state = plant.read()
+    for ctrl in (plain, warmed):
+        ctrl.tracking.set_reference(pose.translation, rotation=pose.rotation)
+    warmed.warm_up(state)
+    assert warmed.diagnostics.cycle == 0 and warmed.diagnostics.status is SolveStatus.NOT_RUN
+    assert not warmed.tracking._integral.any() and warmed.force._integral == 0.0
+    np.testing.assert_array_equal(warmed.tau_d_prev, 0.0)
+    np.testing.assert_array_equal(warmed.command.tau_total, 0.0)
+    worst = 0.0
+    for k in range(1200):
+        for ctrl in (plain, warmed):
+            if k < 300:
+                ctrl.tracking.p_ref[2] -= 0.02 * DT
+                ctrl.tracking.v_ref[2] = -0.02
+            elif k == 300:
+                ctrl.tracking.v_ref[:] = 0.0
+                ctrl.enter_contact(np.eye(3), 8.0)
+        if k == 700:
+            assert abs(warmed.force._integral) > 0.0
+            before = (warmed._params.copy(), warmed.diagnostics.cycle)
+            warmed.warm_up(state, steps=5)
+            np.testing.assert_array_equal(warmed._params, before[0])
+            assert warmed.diagnostics.cycle == before[1]
+        plain.step(state)
+        warmed.step(state)
+        assert warmed.diagnostics.status is SolveStatus.SOLVED
+        worst = max(worst, float(np.abs(warmed.command.tau_total - plain.command.tau_total).max()))
+        plant.write(plain.command)
+        state = plant.read()
+    assert -state.f_ext[2] > 5.0  # the run did press on the wall
+    assert worst < 1e-6  # N m: the solver's tolerance, against torques of tens of N m
+    assert warmed.diagnostics.cycle == plain.diagnostics.cycle == 1200
+
+
+def test_warm_up_rejects_bad_input_and_changes_nothing(robot) -> None:
+    ctrl = Controller(robot)
+    good = RobotState.from_values(robot.q_home)
+    params = ctrl._params.copy()
+    with pytest.raises(QpwipeValueError, match="steps must be an int >= 1"):
+        ctrl.warm_up(good, steps=0)
+    with pytest.raises(QpwipeValueError, match=r"reference must be a tuple \(p, v, a, R, w, dw\)"):
+        ctrl.warm_up(good, reference=(np.zeros(3),))  # type: ignore[arg-type]
+    bad = good.copy()
+    bad.q[1] = np.nan
+    with pytest.raises(InvalidStateError, match="finite"):
+        ctrl.warm_up(bad)
+    np.testing.assert_array_equal(ctrl._params, params)
+    assert ctrl.diagnostics.cycle == 0

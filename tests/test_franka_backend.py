@@ -86,11 +86,16 @@ def test_read_write_cycle(
     state = backend.reset()
     assert not backend.motion_running, "reset does not start the motion"
     assert backend.reset(state.q.copy()).q is state.q  # where the arm is: fine
+    peeked = backend.peek()
+    assert not backend.motion_running, "peek does not start the motion"
+    np.testing.assert_allclose(peeked.q, state.q, atol=1e-6)
     command = TorqueCommand()
     times = []
     for _ in range(500):
         times.append(hold(backend, model, command).t)
     assert backend.motion_running and backend.cycle == 500
+    last = backend.peek()  # during the motion: the last state read, no new read
+    assert last.t == times[-1] and backend.cycle == 500
     steps = np.diff(times) * 1000  # t is the robot's clock [s]: whole ms, one per state
     np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
     assert np.all(np.round(steps) >= 1) and np.median(np.round(steps)) == 1

@@ -590,6 +590,8 @@ def test_bad_arguments_are_rejected(model: RobotModel, sim: RecordingSim) -> Non
         {"hold_cycles": -1},
         {"capacity": 0},
         {"late_policy": "skip"},
+        {"warm_up_steps": -1},
+        {"warm_up_steps": 1.5},
     ):
         with pytest.raises(QpwipeValueError):
             LoopConfig(**kwargs)
@@ -622,3 +624,39 @@ def test_merge_reports_joins_runs(model: RobotModel, sim: RecordingSim) -> None:
                         ).run(max_cycles=10)
     with pytest.raises(QpwipeValueError, match="periods"):
         merge_reports([a, other])
+
+
+class WarmedPD(GravityPD):
+    """GravityPD with a ``warm_up`` that records its calls."""
+
+    def __init__(self, model: RobotModel) -> None:
+        super().__init__(model)
+        self.warm_ups: list[tuple[float, NDArray[np.float64], int, int]] = []
+
+    def warm_up(self, state: RobotState, steps: int) -> None:
+        self.warm_ups.append((state.t, state.q.copy(), steps, self.steps))
+        time.sleep(1e-4)
+
+
+def test_warm_up_runs_once_before_the_first_tick(model: RobotModel, sim: RecordingSim) -> None:
+    start_q = sim.read().q.copy()
+    ctrl = WarmedPD(model)
+    report = ControlLoop(ctrl, sim, FREE).run(max_cycles=20)
+    assert len(ctrl.warm_ups) == 1
+    t, q, steps, steps_before = ctrl.warm_ups[0]
+    assert (t, steps, steps_before) == (0.0, LoopConfig().warm_up_steps, 0)
+    np.testing.assert_array_equal(q, start_q)  # the backend's state, peeked without a write
+    assert sim.writes == 20 and ctrl.steps == 20
+    assert report.warm_up_ns >= 100_000 and report.summary()["warm_up_us"] >= 100.0
+
+    off = WarmedPD(model)
+    report = ControlLoop(off, sim, LoopConfig(realtime=False, warm_up_steps=0)).run(max_cycles=5)
+    assert off.warm_ups == [] and report.warm_up_ns == 0
+
+
+def test_no_warm_up_on_a_backend_that_cannot_peek() -> None:
+    robot = FakeRobot()
+    assert robot.peek() is None  # a self-paced backend without its own peek()
+    ctrl = WarmedPD(RobotModel())
+    report = ControlLoop(ctrl, robot, LoopConfig()).run(max_cycles=20)
+    assert ctrl.warm_ups == [] and report.warm_up_ns == 0 and report.cycles == 20

@@ -145,3 +145,34 @@ def test_bad_task_configuration_raises_naming_the_field() -> None:
         WipingConfig(laps=0)
     with pytest.raises(QpwipeValueError, match="contact_lost_threshold_n"):
         WipingConfig(contact_lost_threshold_n=20.0, wipe_force_n=10.0)
+
+
+def test_warm_up_changes_nothing_the_behaviour_does(robot) -> None:
+    """Warmed up before its first cycle, the wiping task commands the same torques, cycle for
+    cycle, through approach, descent, contact and wiping, as without the warm-up."""
+    plain = WipingBehaviour(Controller(robot), Board((0.5, 0.0, BOARD_Z)), SHORT)
+    warmed = WipingBehaviour(Controller(robot), Board((0.5, 0.0, BOARD_Z)), SHORT)
+    plant = PinocchioBackend(robot, environment=_board_env(), substeps=4)
+    state = plant.read()
+    warmed.warm_up(state)
+    assert warmed.phase is plain.phase and warmed.events == [] and warmed.phase_starts == {}
+    assert warmed.controller.diagnostics.cycle == 0
+    worst = 0.0
+    for _ in range(3000):
+        plain.step(state)
+        warmed.step(state)
+        worst = max(worst, float(np.abs(warmed.command.tau_total - plain.command.tau_total).max()))
+        plant.write(plain.command)
+        state = plant.read()
+    assert plain.phase is Phase.WIPE and warmed.phase is Phase.WIPE
+    assert warmed.events == plain.events
+    assert worst < 1e-6  # N m
+
+
+def test_impedance_warm_up_is_harmless(robot) -> None:
+    imp = ImpedanceController(robot)
+    behaviour = WipingBehaviour(imp, Board((0.5, 0.0, BOARD_Z)), SHORT)
+    plant = PinocchioBackend(robot)
+    behaviour.warm_up(plant.read())
+    behaviour.step(plant.read())
+    assert behaviour.phase is Phase.APPROACH and np.all(np.isfinite(behaviour.command.tau_total))

@@ -67,6 +67,13 @@ class Backend(abc.ABC):
     def reset(self, q: NDArray[np.float64] | None = None) -> RobotState:
         """Put the arm at rest at ``q`` [rad] (or the backend's default) and return the state."""
 
+    def peek(self) -> RobotState | None:
+        """The current state without starting a motion or advancing time, for work before the
+        first cycle (a controller's warm-up); None when the backend cannot give one. A lockstep
+        simulator returns :meth:`read`'s state; a self-paced backend overrides this or keeps
+        the None of this default."""
+        return None if self.paces_itself else self.read()
+
     def finish(self) -> None:  # noqa: B027 - optional hook, a no-op for simulators
         """End the running motion the way the backend expects (a robot: ``motion_finished``)."""
 

@@ -237,17 +237,7 @@ class FrankaBackend(Backend):
                 job).
         """
         self._check_open()
-        if self._control is not None:
-            state = self.read()
-        else:
-            try:
-                franka_state = self._robot.read_once()
-            except Exception as exc:
-                raise BackendError(
-                    f"Franka robot {self.robot_ip}: cannot read the state: {exc}"
-                ) from exc
-            self._copy_state(franka_state)
-            state = self._state
+        state = self.read() if self._control is not None else self._read_once()
         if q is not None:
             target = np.asarray(q, dtype=float)
             if target.shape != (N_JOINTS,) or not np.all(np.isfinite(target)):
@@ -262,6 +252,27 @@ class FrankaBackend(Backend):
                     "move the arm to the start configuration with a controller first"
                 )
         return state
+
+    def peek(self) -> RobotState:
+        """The robot's current state without starting a motion (``Robot.read_once()``); during
+        a motion, the last state :meth:`read` returned (a robot cannot be read twice per
+        cycle).
+
+        Raises:
+            BackendError: the state cannot be read.
+        """
+        self._check_open()
+        return self._state if self._control is not None else self._read_once()
+
+    def _read_once(self) -> RobotState:
+        try:
+            franka_state = self._robot.read_once()
+        except Exception as exc:
+            raise BackendError(
+                f"Franka robot {self.robot_ip}: cannot read the state: {exc}"
+            ) from exc
+        self._copy_state(franka_state)
+        return self._state
 
     def recover(self) -> None:
         """Run libfranka's automatic error recovery (clears a reflex such as

@@ -31,6 +31,9 @@ def print_summary(name: str, s: dict[str, Any]) -> None:
     refused = s["realtime"].get("refused", {})
     print(f"  hygiene applied {sorted(applied)} refused {refused or '{}'}; sleeps in pieces "
           f"of {s.get('sleep_chunk_s')} s")
+    steal = s.get("steal_ms")
+    if steal and all(v is not None for v in steal):
+        print(f"  steal (vCPUs given to other tenants) {' '.join(f'{v:.0f}' for v in steal)} ms")
 
 
 def print_franka(name: str, results: dict[str, Any]) -> None:
@@ -53,8 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=30.0, help="length of each run [s]")
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     parser.add_argument("--configs", nargs="+", default=None,
-                        help="settings to run (default: all of default, one-sleep, gc-on, "
-                             "rt-sched, off; with --backend franka: default)")
+                        help="settings to run (default: all, the host baseline 'host' "
+                             "included; with --backend franka: default)")
     parser.add_argument("--rounds", type=int, default=1,
                         help="run the settings in this many interleaved turns")
     parser.add_argument("--backend", choices=["sim", "franka"], default="sim")
