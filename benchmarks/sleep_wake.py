@@ -21,7 +21,6 @@ Prints a table (µs) and writes it as JSON. It never asserts a timing.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -32,6 +31,7 @@ from qpwipe.controller import Controller
 from qpwipe.model import RobotModel
 from qpwipe.realtime import NO_CHUNK_NS, sleep_until
 from qpwipe.state import RobotState
+from qpwipe.wipe import write_json
 
 
 def _wait(seconds: float, chunk_s: float | None, spin: bool) -> None:
@@ -87,10 +87,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:18s} " + " ".join(f"{stats[k]:8.1f}" for k in
                                         ("p50", "p90", "p99", "p99.9", "max")))
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"machine": machine_info(), "wait_us": args.wait_us,
-                                         "cycles": args.cycles, "results": results},
-                                        indent=2) + "\n")
+        write_json(args.json, {"machine": machine_info(), "wait_us": args.wait_us,
+                               "cycles": args.cycles, "results": results})
         print(f"wrote {args.json}")
     return 0
 

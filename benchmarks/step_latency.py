@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -43,6 +42,7 @@ from qpwipe.solver import ProxQPSolver, QpsolversSolver, SolverSettings
 from qpwipe.state import RobotState
 from qpwipe.tasks import N_DDQ, N_VARIABLES
 from qpwipe.trajectory import CircularPath, PathTrajectory, TrapezoidalProfile
+from qpwipe.wipe import write_json
 
 BOARD_Z = 0.02
 STIFFNESS_N_M = 20_000.0
@@ -228,8 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     results = run(args.cycles, args.block, args.warmup)
     print_table(results)
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        write_json(args.json, results)
         print(f"wrote {args.json}")
     return 0
 

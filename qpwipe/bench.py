@@ -15,17 +15,23 @@ fraction) and the longest run of consecutive misses (the robot stops after 20). 
 * ``sleep-100us``: as ``default``, but in pieces of at most 100 µs (the default until
   2026-12-13);
 * ``spin``: as ``default``, but the whole wait spun on the clock (no sleep at all);
+* ``spin-400us``: as ``default``, but spinning the last 400 µs before the tick instead of
+  200 µs (``LoopConfig.spin_margin_s``);
 * ``gc-on``: as ``default``, but the garbage collector left running;
 * ``mlock``: ``default`` plus the process's memory locked (``mlockall``);
 * ``rt-sched``: ``default`` plus SCHED_FIFO 80, pinned to one CPU, memory locked;
 * ``off``: none of the measures (GC running, one sleep per wait);
 * ``host``: ``default``'s schedule, waits and hygiene with no controller and no simulation: each
   cycle's work is a spin of 100 µs on the clock (about the wiping step's median). Its misses
-  and period maxima are the host's share (the hypervisor taking the vCPU away), which no
-  controller code can remove; read the other settings against it.
+  and period maxima are the host's share for this way of waiting (the hypervisor taking the
+  vCPU away), which no controller code can remove; read the other settings against it;
+* ``host-spin``: the host baseline with ``spin``'s waits (the whole wait spun): the host's
+  share when the vCPU never halts.
 
 Every run also records the time the hypervisor gave this VM's vCPUs to other tenants during
-it (``steal_ms``, the ``steal`` column of ``/proc/stat``, summed over the CPUs).
+it (``steal_ms``, the ``steal`` column of ``/proc/stat``, summed over the CPUs), and the work
+(read to write) of its first cycle (``first_cycle_work_us``), which the percentiles leave out;
+the loop warms the controller up before it (``LoopConfig.warm_up_steps``).
 
 With ``--rounds R`` each setting runs ``R`` times for ``seconds / R``, the settings taking
 turns (in a rotating order), so that a change of the shared host's speed hits them alike; the
@@ -138,11 +144,14 @@ def loop_settings() -> dict[str, Setting]:
         "one-sleep": Setting(default, sleep_chunk_s=None),
         "sleep-100us": Setting(default, sleep_chunk_s=100e-6),
         "spin": Setting(default, spin_margin_s=1.0 / LoopConfig().rate_hz),
+        "spin-400us": Setting(default, spin_margin_s=400e-6),
         "gc-on": Setting(RealtimeConfig(disable_gc=False, freeze_gc=False)),
         "mlock": Setting(RealtimeConfig(lock_memory=True)),
         "rt-sched": Setting(RealtimeConfig(cpus=cpus, fifo_priority=80, lock_memory=True)),
         "off": Setting(RealtimeConfig.off(), sleep_chunk_s=None),
         "host": Setting(default, host_work_s=HOST_WORK_S),
+        "host-spin": Setting(default, spin_margin_s=1.0 / LoopConfig().rate_hz,
+                             host_work_s=HOST_WORK_S),
     }
 
 
@@ -313,6 +322,11 @@ def run_settings(
         summary["solver_failures"] = sum(run.solver_failures for run in runs[name])
         summary["numpy_add7_ns"] = gauges[name]
         summary["steal_ms"] = steals[name]
+        # each round's first cycle: what a robot's first command waits for (after the warm-up)
+        summary["first_cycle_work_us"] = [
+            float(run.report.work_ns[0]) * 1e-3 if run.report.recorded else None
+            for run in runs[name]
+        ]
         summary["host_work_s"] = settings[name].host_work_s
         summaries[name] = summary
     return summaries, states

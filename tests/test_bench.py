@@ -17,8 +17,8 @@ def test_settings_differ_in_what_they_name() -> None:
     from qpwipe.realtime import RealtimeConfig
 
     settings = loop_settings()
-    assert list(settings) == ["default", "one-sleep", "sleep-100us", "spin", "gc-on", "mlock",
-                              "rt-sched", "off", "host"]
+    assert list(settings) == ["default", "one-sleep", "sleep-100us", "spin", "spin-400us",
+                              "gc-on", "mlock", "rt-sched", "off", "host", "host-spin"]
     default = settings["default"]
     # "default" is what a LoopConfig() uses
     assert default.hygiene == LoopConfig().hygiene == RealtimeConfig()
@@ -28,6 +28,8 @@ def test_settings_differ_in_what_they_name() -> None:
     assert settings["one-sleep"].sleep_chunk_s is None
     assert settings["sleep-100us"].sleep_chunk_s == 100e-6 != default.sleep_chunk_s
     assert settings["spin"].spin_margin_s == 1.0 / LoopConfig().rate_hz
+    assert settings["spin-400us"].spin_margin_s == 400e-6 > default.spin_margin_s
+    assert settings["spin-400us"].sleep_chunk_s == default.sleep_chunk_s
     assert not settings["gc-on"].hygiene.disable_gc
     assert settings["mlock"].hygiene == RealtimeConfig(lock_memory=True)
     assert settings["rt-sched"].hygiene.fifo_priority == 80
@@ -36,8 +38,10 @@ def test_settings_differ_in_what_they_name() -> None:
     host = settings["host"]
     assert (host.hygiene, host.sleep_chunk_s, host.spin_margin_s) == (
         default.hygiene, default.sleep_chunk_s, default.spin_margin_s)
-    assert host.host_work_s == 100e-6
-    assert all(s.host_work_s is None for name, s in settings.items() if name != "host")
+    assert host.host_work_s == 100e-6 == settings["host-spin"].host_work_s
+    assert settings["host-spin"].spin_margin_s == settings["spin"].spin_margin_s
+    task_settings = [s for name, s in settings.items() if not name.startswith("host")]
+    assert all(s.host_work_s is None for s in task_settings)
 
 
 def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
@@ -55,6 +59,8 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
         assert 0 <= run["misses"] <= run["cycles"]
         assert run["solver_failures"] == 0
         assert len(run["steal_ms"]) == 2
+        assert len(run["first_cycle_work_us"]) == 2
+        assert all(v > 0.0 for v in run["first_cycle_work_us"])
         assert all(v is None or v >= 0.0 for v in run["steal_ms"])
     assert results["runs"]["one-sleep"]["sleep_chunk_s"] is None
     host = results["runs"]["host"]
@@ -140,3 +146,15 @@ def test_cpu_steal_reads_proc_stat() -> None:
     assert first == pytest.approx(int(fields[8]) * tick_ms, abs=10 * tick_ms)
     again = cpu_steal_ms()
     assert again is not None and again >= first  # a counter since boot
+
+
+def test_first_cycle_benchmark_runs(tmp_path: Path) -> None:
+    results = _run_script("first_cycle.py", "--trials", "1", "--cycles", "10",
+                          "--json", str(tmp_path / "f.json"))
+    trials = results["trials"]
+    assert list(trials) == ["no warm-up", "warm-up"]
+    assert trials["no warm-up"][0]["warm_up_us"] == 0.0
+    assert trials["warm-up"][0]["warm_up_us"] > 0.0
+    for name, (run,) in trials.items():
+        assert len(run["work_us"]) == 3 and all(w > 0.0 for w in run["work_us"]), name
+    assert set(results["summary"]["warm-up"]) >= {"first_work_us_median", "first_cycle_misses"}

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 from qpwipe.bench import loop_settings, machine_info, run_settings, throughput
 from qpwipe.errors import QpwipeValueError
+from qpwipe.wipe import write_json
 
 
 def _fmt(block: dict[str, Any], keys: tuple[str, ...]) -> str:
@@ -31,6 +31,10 @@ def print_summary(name: str, s: dict[str, Any]) -> None:
     refused = s["realtime"].get("refused", {})
     print(f"  hygiene applied {sorted(applied)} refused {refused or '{}'}; sleeps in pieces "
           f"of {s.get('sleep_chunk_s')} s")
+    first = s.get("first_cycle_work_us")
+    if first and all(v is not None for v in first):
+        print(f"  first cycle work {' '.join(f'{v:.0f}' for v in first)} us (warm-up "
+              f"{s.get('warm_up_us', 0.0):.0f} us before it)")
     steal = s.get("steal_ms")
     if steal and all(v is not None for v in steal):
         print(f"  steal (vCPUs given to other tenants) {' '.join(f'{v:.0f}' for v in steal)} ms")
@@ -98,8 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[throughput] Controller.step alone: {tp['steps_per_s']:.0f} steps/s "
                   f"({tp['mean_step_us']:.1f} us each) on one core")
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2, default=str) + "\n")
+        write_json(args.json, results)  # atomic: a crash leaves no half-written file
         print(f"wrote {args.json}")
     return 0
 
