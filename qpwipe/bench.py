@@ -67,7 +67,7 @@ from qpwipe.backends.base import Backend, TorqueConvention
 from qpwipe.backends.mujoco import MujocoBackend
 from qpwipe.controller import Controller
 from qpwipe.errors import QpwipeValueError
-from qpwipe.loop import ControlLoop, LoopConfig, LoopReport, merge_reports
+from qpwipe.loop import ControlLoop, LoopConfig, LoopReport, merge_reports, wait_settings
 from qpwipe.model import RobotModel
 from qpwipe.realtime import RealtimeConfig
 from qpwipe.scenario import Scenario
@@ -143,14 +143,14 @@ def loop_settings() -> dict[str, Setting]:
         "default": Setting(default),
         "one-sleep": Setting(default, sleep_chunk_s=None),
         "sleep-100us": Setting(default, sleep_chunk_s=100e-6),
-        "spin": Setting(default, spin_margin_s=1.0 / LoopConfig().rate_hz),
+        "spin": Setting(default, spin_margin_s=wait_settings("spin")[1]),
         "spin-400us": Setting(default, spin_margin_s=400e-6),
         "gc-on": Setting(RealtimeConfig(disable_gc=False, freeze_gc=False)),
         "mlock": Setting(RealtimeConfig(lock_memory=True)),
         "rt-sched": Setting(RealtimeConfig(cpus=cpus, fifo_priority=80, lock_memory=True)),
         "off": Setting(RealtimeConfig.off(), sleep_chunk_s=None),
         "host": Setting(default, host_work_s=HOST_WORK_S),
-        "host-spin": Setting(default, spin_margin_s=1.0 / LoopConfig().rate_hz,
+        "host-spin": Setting(default, spin_margin_s=wait_settings("spin")[1],
                              host_work_s=HOST_WORK_S),
     }
 

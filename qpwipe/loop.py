@@ -191,6 +191,35 @@ class LoopConfig:
             )
 
 
+WAIT_MODES = ("pieces", "one-sleep", "spin")
+"""How a loop can wait for its next tick (:func:`wait_settings`)."""
+
+
+def wait_settings(mode: str, rate_hz: float = 1000.0) -> tuple[float | None, float]:
+    """``(sleep_chunk_s, spin_margin_s)`` [s] of a wait mode, for :class:`LoopConfig`.
+
+    * ``"pieces"``: LoopConfig's default: sleeps of at most 50 µs, then a 200 µs spin;
+    * ``"one-sleep"``: one sleep, then the same spin (a robot's ``read`` blocks for the wait);
+    * ``"spin"``: the whole wait spun on the clock. The lowest latency and fewest misses on a
+      virtual machine (a vCPU that never halts is not descheduled; docs/benchmarks.md), at
+      the price of a whole core.
+
+    With a backend that paces itself (a robot) the loop cannot spin for a state: there
+    ``"spin"`` and ``"one-sleep"`` both leave the whole wait to the blocking ``read``.
+
+    Raises:
+        QpwipeValueError: an unknown mode.
+    """
+    default = LoopConfig()
+    if mode == "pieces":
+        return default.sleep_chunk_s, default.spin_margin_s
+    if mode == "one-sleep":
+        return None, default.spin_margin_s
+    if mode == "spin":
+        return default.sleep_chunk_s, 1.0 / positive_float("rate_hz", rate_hz)
+    raise QpwipeValueError(f"wait mode must be one of {WAIT_MODES}, got {mode!r}")
+
+
 def _check_int(name: str, value: object, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
         raise QpwipeValueError(f"{name} must be an int, got {value!r}")

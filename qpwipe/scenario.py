@@ -35,6 +35,7 @@ from qpwipe.backends.mujoco import ForceSensorConfig
 from qpwipe.controller import ControllerConfig
 from qpwipe.errors import ConfigError, QpwipeValueError
 from qpwipe.impedance import ImpedanceConfig
+from qpwipe.loop import WAIT_MODES
 from qpwipe.model import PadGeometry, RobotModel
 from qpwipe.realtime import RealtimeConfig
 from qpwipe.scene import Perturbation, SceneConfig
@@ -55,6 +56,9 @@ class RunConfig:
         robot_ip: Address of the robot (or of ``qpwipe stub``) for the franka backend.
         realtime_config: libfranka's RealtimeConfig: ``"ignore"`` or ``"enforce"``.
         max_duration_s: Hard stop of a run [s] of robot time (0 = the task's own bound).
+        wait: How the loop waits for the next tick or state, one of
+            :data:`qpwipe.loop.WAIT_MODES` (:func:`qpwipe.loop.wait_settings`): ``"pieces"``
+            (short sleeps, the default), ``"one-sleep"`` or ``"spin"`` (a whole core).
     """
 
     controller: str = "qp"
@@ -62,6 +66,7 @@ class RunConfig:
     robot_ip: str = "127.0.0.1"
     realtime_config: str = "ignore"
     max_duration_s: float = 0.0
+    wait: str = "pieces"
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -76,6 +81,8 @@ class RunConfig:
             )
         if not math.isfinite(self.max_duration_s) or self.max_duration_s < 0.0:
             raise QpwipeValueError(f"max_duration_s must be >= 0, got {self.max_duration_s!r}")
+        if self.wait not in WAIT_MODES:
+            raise QpwipeValueError(f"wait must be one of {WAIT_MODES}, got {self.wait!r}")
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from qpwipe.backends.base import Backend
 from qpwipe.controller import Controller
 from qpwipe.impedance import ImpedanceController
-from qpwipe.loop import ControlLoop, LoopConfig, LoopReport, report_from
+from qpwipe.loop import ControlLoop, LoopConfig, LoopReport, report_from, wait_settings
 from qpwipe.model import RobotModel
 from qpwipe.realtime import RealtimeConfig
 from qpwipe.scenario import Scenario, scenario_to_toml
@@ -377,10 +377,12 @@ def run_wipe(
                 return fault_stop[0] > 200  # hold 200 ms, then end the run
             return False
 
+        sleep_chunk_s, spin_margin_s = wait_settings(scenario.run.wait)
         loop = ControlLoop(
             behaviour, backend,
             LoopConfig(realtime=realtime, capacity=capacity,
-                       hygiene=hygiene if hygiene is not None else scenario.realtime),
+                       hygiene=hygiene if hygiene is not None else scenario.realtime,
+                       sleep_chunk_s=sleep_chunk_s, spin_margin_s=spin_margin_s),
             on_cycle=hook,
         )
         try:
@@ -397,6 +399,7 @@ def run_wipe(
             metrics["controller"] = scenario.run.controller
             metrics["backend"] = scenario.run.backend
             metrics["realtime"] = realtime
+            metrics["wait"] = scenario.run.wait
             metrics["interrupted"] = interrupted
             metrics["events"] = [(round(t, 4), e) for t, e in behaviour.events[:200]]
             if report is not None:

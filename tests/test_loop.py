@@ -660,3 +660,14 @@ def test_no_warm_up_on_a_backend_that_cannot_peek() -> None:
     ctrl = WarmedPD(RobotModel())
     report = ControlLoop(ctrl, robot, LoopConfig()).run(max_cycles=20)
     assert ctrl.warm_ups == [] and report.warm_up_ns == 0 and report.cycles == 20
+
+
+def test_wait_modes_name_the_bad_one() -> None:
+    from qpwipe.loop import WAIT_MODES, wait_settings
+
+    for mode in WAIT_MODES:
+        chunk, margin = wait_settings(mode)
+        LoopConfig(sleep_chunk_s=chunk, spin_margin_s=margin)  # each is a valid config
+    assert wait_settings("spin", rate_hz=500.0)[1] == 2e-3  # the whole period
+    with pytest.raises(QpwipeValueError, match=r"wait mode must be one of .*'nap'"):
+        wait_settings("nap")

@@ -107,6 +107,7 @@ def test_interrupted_run_leaves_readable_output(tmp_path, exc) -> None:
         ({"realtime": {"fifo_priority": 0}}, "realtime.fifo_priority"),
         ({"realtime": {"cpus": [-1]}}, "realtime.cpus"),
         ({"realtime": {"gc": False}}, "realtime.gc"),
+        ({"run": {"wait": "nap"}}, "run.wait"),
     ],
 )
 def test_bad_configuration_is_rejected_with_the_key_named(data, key) -> None:
@@ -155,3 +156,31 @@ def test_the_realtime_section_sets_the_loops_hygiene(tmp_path) -> None:
     assert os.sched_getaffinity(0) == affinity
     assert "real-time measures refused" in format_summary(result.metrics)
     assert result.metrics["sim_time_s"] == pytest.approx(0.3, abs=0.01)
+
+
+@pytest.mark.parametrize("mode", ["spin", "one-sleep"])
+def test_the_wait_mode_reaches_the_loop(mode, tmp_path, monkeypatch, capsys) -> None:
+    """``--wait`` (``[run] wait``) sets how the job's loop waits; the run is paced at 1 kHz."""
+    import qpwipe.wipe as wipe_module
+    from qpwipe.loop import ControlLoop, LoopConfig, wait_settings
+
+    configs: list[LoopConfig] = []
+
+    class Recording(ControlLoop):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            configs.append(self.config)
+
+    monkeypatch.setattr(wipe_module, "ControlLoop", Recording)
+    config = tmp_path / "short.toml"
+    config.write_text("[run]\nmax_duration_s = 0.2\n")
+    assert cli_main(["wipe", "--realtime", "--wait", mode, "--config", str(config),
+                     "--no-figures", "--out", str(tmp_path / "o")]) in (0, 1)
+    (loop_config,) = configs
+    assert (loop_config.sleep_chunk_s, loop_config.spin_margin_s) == wait_settings(mode)
+    assert loop_config.realtime
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert metrics["wait"] == mode and metrics["realtime"] is True
+    assert metrics["loop"]["compute_us"]["p50"] > 0.0
+    assert wait_settings("pieces") == (LoopConfig().sleep_chunk_s, LoopConfig().spin_margin_s)
+    assert wait_settings("spin")[1] == 1e-3 and wait_settings("one-sleep")[0] is None

@@ -28,6 +28,8 @@ def _wipe(args: argparse.Namespace) -> int:
         run_values["robot_ip"] = args.robot_ip
     if args.controller is not None:
         run_values["controller"] = args.controller
+    if args.wait is not None:
+        run_values["wait"] = args.wait
     if run_values:
         scenario = scenario.replace("run", **run_values)
     if args.stiffness is not None:
@@ -73,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         except QpwipeError as exc:
             print(f"qpwipe stub: error: {exc}", file=sys.stderr)
             return 2
+    from qpwipe.loop import WAIT_MODES
+
     parser = argparse.ArgumentParser(prog="qpwipe", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     wipe = sub.add_parser("wipe", help="run the whiteboard-wiping task")
@@ -81,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     wipe.add_argument("--config", default=None, help="scenario TOML file")
     wipe.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
     wipe.add_argument("--realtime", action="store_true", help="pace the simulation at 1 kHz")
+    wipe.add_argument("--wait", choices=list(WAIT_MODES), default=None,
+                      help="how the loop waits for each tick: short sleeps (pieces, the "
+                           "default), one sleep, or spin (lowest latency, costs a core)")
     wipe.add_argument("--print-config", action="store_true", help="print the default scenario")
     wipe.add_argument("--controller", choices=["qp", "impedance"], default=None)
     wipe.add_argument("--stiffness", type=float, default=None,
