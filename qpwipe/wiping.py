@@ -480,7 +480,10 @@ class WipingBehaviour:
         approach segment from ``state`` (the first cycle plans the real one), then the
         controller's warm-up on that first reference
         (:meth:`qpwipe.controller.Controller.warm_up`; nothing for the impedance baseline).
-        The behaviour's phase, events, plan and references are not touched."""
+        The behaviour's phase, events, plan and references are not touched. Does nothing once
+        the behaviour has started (its first cycle has paid those costs)."""
+        if self._started:
+            return
         terms = self.controller.terms
         terms.update(state.q, state.dq)
         cfg = self.config

@@ -94,8 +94,8 @@ def test_read_write_cycle(
     for _ in range(500):
         times.append(hold(backend, model, command).t)
     assert backend.motion_running and backend.cycle == 500
-    last = backend.peek()  # during the motion: the last state read, no new read
-    assert last.t == times[-1] and backend.cycle == 500
+    assert backend.peek() is None  # during the motion only read() takes states
+    assert backend.cycle == 500
     steps = np.diff(times) * 1000  # t is the robot's clock [s]: whole ms, one per state
     np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
     assert np.all(np.round(steps) >= 1) and np.median(np.round(steps)) == 1

@@ -158,12 +158,17 @@ def test_warm_up_changes_nothing_the_behaviour_does(robot) -> None:
     assert warmed.phase is plain.phase and warmed.events == [] and warmed.phase_starts == {}
     assert warmed.controller.diagnostics.cycle == 0
     worst = 0.0
-    for _ in range(3000):
+    for k in range(3000):
         plain.step(state)
         warmed.step(state)
         worst = max(worst, float(np.abs(warmed.command.tau_total - plain.command.tau_total).max()))
         plant.write(plain.command)
         state = plant.read()
+        if k == 1500:  # once started (a second loop run), the warm-up does nothing
+            controller = warmed.controller
+            controller.warm_up = lambda *a, **kw: pytest.fail("warm-up after the start")
+            warmed.warm_up(state)
+            del controller.warm_up
     assert plain.phase is Phase.WIPE and warmed.phase is Phase.WIPE
     assert warmed.events == plain.events
     assert worst < 1e-6  # N m

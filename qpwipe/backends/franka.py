@@ -253,16 +253,15 @@ class FrankaBackend(Backend):
                 )
         return state
 
-    def peek(self) -> RobotState:
-        """The robot's current state without starting a motion (``Robot.read_once()``); during
-        a motion, the last state :meth:`read` returned (a robot cannot be read twice per
-        cycle).
+    def peek(self) -> RobotState | None:
+        """The robot's current state without starting a motion (``Robot.read_once()``); None
+        during a motion, whose states only :meth:`read` may take (one per command).
 
         Raises:
             BackendError: the state cannot be read.
         """
         self._check_open()
-        return self._state if self._control is not None else self._read_once()
+        return None if self._control is not None else self._read_once()
 
     def _read_once(self) -> RobotState:
         try:
