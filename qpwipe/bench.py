@@ -258,11 +258,7 @@ def run_sim(seconds: float, setting: Setting, record_states: int = 0) -> SimRun:
         elif len(early) < record_states and not recorded:
             early.append(state.copy())
 
-    loop = ControlLoop(behaviour, backend,
-                       LoopConfig(realtime=True, hygiene=setting.hygiene,
-                                  sleep_chunk_s=setting.sleep_chunk_s,
-                                  spin_margin_s=setting.spin_margin_s,
-                                  capacity=int(seconds * 1000) + 100),
+    loop = ControlLoop(behaviour, backend, _loop_config(seconds, setting),
                        on_cycle=hook if record_states else None)
     try:
         report = loop.run(duration_s=seconds)
@@ -272,12 +268,15 @@ def run_sim(seconds: float, setting: Setting, record_states: int = 0) -> SimRun:
                   recorded or early, "WIPE" if recorded else "before WIPE")
 
 
+def _loop_config(seconds: float, setting: Setting) -> LoopConfig:
+    """The paced 1 kHz loop of a ``seconds`` [s] run under ``setting``."""
+    return LoopConfig(realtime=True, hygiene=setting.hygiene,
+                      sleep_chunk_s=setting.sleep_chunk_s, spin_margin_s=setting.spin_margin_s,
+                      capacity=int(seconds * 1000) + 100)
+
+
 def _run_host(seconds: float, setting: Setting, work_s: float) -> SimRun:
-    loop = ControlLoop(_SpinController(work_s), _ClockOnly(),
-                       LoopConfig(realtime=True, hygiene=setting.hygiene,
-                                  sleep_chunk_s=setting.sleep_chunk_s,
-                                  spin_margin_s=setting.spin_margin_s,
-                                  capacity=int(seconds * 1000) + 100))
+    loop = ControlLoop(_SpinController(work_s), _ClockOnly(), _loop_config(seconds, setting))
     return SimRun(loop.run(duration_s=seconds), "-", 0, [], "-")
 
 

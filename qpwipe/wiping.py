@@ -484,15 +484,18 @@ class WipingBehaviour:
         the behaviour has started (its first cycle has paid those costs)."""
         if self._started:
             return
+        first = (np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3))
+        self._approach_from(state).sample(state.t, *first)
+        self.sink.warm_up(state, steps, first)
+
+    def _approach_from(self, state: RobotState) -> _PoseSegment:
+        """The approach move from the tool's pose at ``state`` to the hover point."""
         terms = self.controller.terms
         terms.update(state.q, state.dq)
         cfg = self.config
-        segment = _PoseSegment(terms.position.copy(), self.hover_point, terms.rotation.copy(),
-                               self.wipe_rotation, cfg.approach_velocity_m_s,
-                               cfg.approach_acceleration_m_s2, state.t)
-        first = (np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3))
-        segment.sample(state.t, *first)
-        self.sink.warm_up(state, steps, first)
+        return _PoseSegment(terms.position.copy(), self.hover_point, terms.rotation.copy(),
+                            self.wipe_rotation, cfg.approach_velocity_m_s,
+                            cfg.approach_acceleration_m_s2, state.t)
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
         """Advance the state machine, set references, and compute this cycle's torque [N m]."""
@@ -500,14 +503,7 @@ class WipingBehaviour:
         if not self._started:
             self._started = True
             self._enter(Phase.APPROACH, t)
-            self.controller.terms.update(state.q, state.dq)
-            start = self.controller.terms.position.copy()
-            start_R = self.controller.terms.rotation.copy()
-            cfg = self.config
-            self._segment = _PoseSegment(
-                start, self.hover_point, start_R, self.wipe_rotation,
-                cfg.approach_velocity_m_s, cfg.approach_acceleration_m_s2, t,
-            )
+            self._segment = self._approach_from(state)
         f, n = state.f_ext, self.normal
         self.measured_force_n = -float(n[0] * f[0] + n[1] * f[1] + n[2] * f[2])
         if self.phase is not _FAULT and self._breach(state):
