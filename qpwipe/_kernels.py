@@ -161,6 +161,8 @@ PARAMS = Layout(
     ("regularization.scalars", (len(TASK_SCALARS),)),
     ("controller.scalars", (len(CONTROLLER_SCALARS),)), ("controller.tau_d_prev", (N,)),
     ("controller._limits_pack", (LIMITS.size,)),
+    # read by the Python tasks only; packed so that a contact switch is one compiled scatter
+    ("tracking.axis_weights", (6,)), ("tracking._selected", (3,)),
 )
 """Everything the assembly reads of the tasks and the controller: each field
 ``"owner.attribute"`` is that attribute's storage (``scalars``: the owner's packed scalars)."""
@@ -175,7 +177,7 @@ _L_LIMIT, _L_DQMAX, _L_TWOA, _L_TAUMAX, _L_STEP = LIMITS.offsets.values()
 _C_TOTAL, _C_GRAV, _C_NOG = COMMAND.offsets.values()
 (_Q_TS, _Q_PREF, _Q_VREF, _Q_AREF, _Q_RREF, _Q_S, _Q_SQW, _Q_KP6, _Q_KD6, _Q_TINT, _Q_TERR,
  _Q_FS, _Q_NORMAL, _Q_FERR, _Q_PS, _Q_QREF, _Q_PB, _Q_PERR, _Q_RS, _Q_CS, _Q_TAUP,
- _Q_LIM) = PARAMS.offsets.values()
+ _Q_LIM, _Q_AXIS_W, _Q_SELECTED) = PARAMS.offsets.values()
 _TERMS_SIZE, _PARAMS_SIZE, _PROBLEM_SIZE, _WORK_SIZE, _COMMAND_SIZE = (
     TERMS.size, PARAMS.size, PROBLEM.size, WORK.size, COMMAND.size
 )
@@ -265,6 +267,60 @@ def log3_into(R: np.ndarray, out: np.ndarray, offset: int) -> float:  # pragma: 
 def log3(R: np.ndarray, out: np.ndarray) -> float:  # pragma: no cover - compiled
     """``log3_into(R, out, 0)``: the rotation vector of ``R`` into ``out`` (3,) [rad]."""
     return log3_into(R, out, 0)
+
+
+_IR1 = types.Array(types.int64, 1, "C", readonly=True)
+
+
+@_compiled(types.void(_F1, _IR1, _R1))
+def scatter(buffer: np.ndarray, indices: np.ndarray, values: np.ndarray) -> None:
+    """``buffer[indices] = values`` in one compiled call (a prepared switch of several
+    packed parameters at once; :class:`qpwipe.controller.ContactSwitch`)."""
+    if indices.shape[0] != values.shape[0]:
+        raise ValueError("scatter needs as many indices as values")
+    n = buffer.shape[0]
+    for k in range(indices.shape[0]):  # all checked before any is written
+        if indices[k] < 0 or indices[k] >= n:
+            raise IndexError("scatter: an index outside the buffer")
+    for k in range(indices.shape[0]):
+        buffer[indices[k]] = values[k]
+
+
+@_compiled(types.void(_R2, _R1, _F, _F2))
+def rotation_slerp_into(
+    R_start: np.ndarray, rotvec: np.ndarray, fraction: float, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """``out = R_start @ exp3(fraction * rotvec)``: the rotation a fraction of the way along
+    ``rotvec`` [rad] (body frame of ``R_start``), by Rodrigues' formula (agrees with
+    ``pinocchio.exp3``). ``out`` must not be ``R_start``."""
+    if rotvec.shape[0] != 3 or R_start.shape[0] != 3 or R_start.shape[1] != 3:
+        raise ValueError("rotation_slerp_into needs R_start (3, 3) and rotvec (3,)")
+    x = fraction * rotvec[0]
+    y = fraction * rotvec[1]
+    z = fraction * rotvec[2]
+    t2 = x * x + y * y + z * z
+    if t2 < _SMALL_ANGLE * _SMALL_ANGLE:
+        a = 1.0 - t2 / 6.0  # sin(theta) / theta
+        b = 0.5 - t2 / 24.0  # (1 - cos(theta)) / theta^2
+    else:
+        theta = math.sqrt(t2)
+        a = math.sin(theta) / theta
+        b = (1.0 - math.cos(theta)) / t2
+    # E = I + a K + b K^2, K the cross-product matrix of (x, y, z)
+    e00 = 1.0 - b * (y * y + z * z)
+    e11 = 1.0 - b * (x * x + z * z)
+    e22 = 1.0 - b * (x * x + y * y)
+    e01 = b * x * y - a * z
+    e10 = b * x * y + a * z
+    e02 = b * x * z + a * y
+    e20 = b * x * z - a * y
+    e12 = b * y * z - a * x
+    e21 = b * y * z + a * x
+    for i in range(3):
+        r0, r1, r2 = R_start[i, 0], R_start[i, 1], R_start[i, 2]
+        out[i, 0] = r0 * e00 + r1 * e10 + r2 * e20
+        out[i, 1] = r0 * e01 + r1 * e11 + r2 * e21
+        out[i, 2] = r0 * e02 + r1 * e12 + r2 * e22
 
 
 @_compiled(_I(_R1, _R1, _R1, _R1, _R1, _F))
@@ -781,6 +837,8 @@ PATH_CIRCLE = 0.0
 PATH_LINE = 1.0
 # Layout of ``trapezoid_path_into``'s parameter vector.
 _TP_KIND, _TP_T_START, _TP_Q_I, _TP_Q_F, _TP_T_F, _TP_T_C, _TP_A_C, _TP_V_C = range(8)
+TRAPEZOID_PATH_T_START = _TP_T_START
+"""Index of the start time [s] in the parameter vector (moved by ``PathTrajectory.start_at``)."""
 TRAPEZOID_PATH_SIZE = 18
 """Length of the parameter vector: 8 profile entries, then the path's (circle: centre, x'
 and y' axes, radius; line: start point and unit direction)."""

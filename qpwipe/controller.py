@@ -47,6 +47,7 @@ from qpwipe.tasks import (
     RegularizationTask,
     Task,
 )
+from qpwipe.tasks.tracking import check_rotation
 
 
 @dataclass(slots=True)
@@ -280,6 +281,87 @@ def _check_array(name: str, value: object, size: int) -> None:
         raise InvalidStateError(name, f"must be a numpy.ndarray, got {type(value).__name__}")
 
 
+class ContactSwitch:
+    """The contact switch of one controller on one board, checked and prepared once
+    (:meth:`Controller.contact_switch`).
+
+    :meth:`enter` and :meth:`leave` write every parameter they change (the selection frame,
+    the axis weights and their square roots, the force task's normal, activity, integrator
+    and desired force) into the controller's parameter buffer in one compiled scatter: a
+    transition on the 1 kHz path runs no checks and a handful of Python operations, where
+    each numpy call costs 3-20 µs when its code has not run for seconds.
+
+    Attributes:
+        rotation: The board frame in the base frame (3, 3), checked.
+        contact_weights: The tracking axis weights in contact (6,), checked.
+        normal: The board normal (3,), base frame, unit, out of the board.
+    """
+
+    __slots__ = ("_enter_indices", "_enter_values", "_force", "_leave_indices",
+                 "_leave_values", "_params", "contact_weights", "normal", "rotation")
+
+    def __init__(self, controller: Controller, rotation: NDArray[np.float64],
+                 contact_weights: NDArray[np.float64]) -> None:
+        self.rotation = rotation
+        self.contact_weights = contact_weights
+        normal = rotation[:, 2]
+        self.normal = normal / float(np.linalg.norm(normal))
+        self._params = controller._params
+        self._force = controller.force
+        offsets = _kernels.PARAMS.offsets
+        force_scalar = {name: offsets["force.scalars"] + i
+                        for i, name in enumerate(_kernels.FORCE_SCALARS)}
+
+        def selection(weights: NDArray[np.float64]) -> tuple[list[int], list[float]]:
+            indices: list[int] = []
+            values: list[float] = []
+            for name, block in (("tracking.selection_rotation", rotation.ravel()),
+                                ("tracking.axis_weights", weights),
+                                ("tracking._sqrt_w", np.sqrt(weights)),
+                                ("tracking._selected", (weights[:3] > 0.0).astype(float))):
+                indices += range(offsets[name], offsets[name] + block.size)
+                values += block.tolist()
+            return indices, values
+
+        # entering: the normal, active; the desired force goes in the last slot at enter()
+        indices, values = selection(contact_weights)
+        indices += [*range(offsets["force.normal"], offsets["force.normal"] + 3),
+                    force_scalar["active"], force_scalar["desired_force_n"]]
+        values += [*self.normal.tolist(), 1.0, 0.0]
+        self._enter_indices = np.array(indices, dtype=np.int64)
+        self._enter_values = np.array(values, dtype=np.float64)
+        # leaving: all six axes tracked, inactive, integrator cleared (the normal is kept)
+        indices, values = selection(np.ones(6))
+        indices += [force_scalar["active"], force_scalar["_integral"]]
+        values += [0.0, 0.0]
+        self._leave_indices = np.array(indices, dtype=np.int64)
+        self._leave_values = np.array(values, dtype=np.float64)
+        # numba resolves a kernel's argument types on its first call (about 250 µs, 0.9 ms in
+        # the paced loop): pay it here with an empty scatter, not on the contact's cycle
+        _kernels.scatter(self._params, self._enter_indices[:0], self._enter_values[:0])
+
+    def enter(self, desired_force_n: float | None = None) -> None:
+        """Hand the board normal to the force task, release the axes whose contact weight is
+        zero and start regulating (the force integrator is kept). ``desired_force_n`` [N]
+        replaces the force task's desired force when given; it is checked first, and a
+        refused force changes nothing.
+
+        Raises:
+            QpwipeValueError: ``desired_force_n`` is negative, not finite or above the force
+                task's ``max_force_n``.
+        """
+        force = self._force
+        values = self._enter_values
+        values[-1] = (force.desired_force_n if desired_force_n is None
+                      else force.check_desired_force(desired_force_n))
+        _kernels.scatter(self._params, self._enter_indices, values)
+
+    def leave(self) -> None:
+        """Track all six axes again (the board frame stays the selection frame) and stop
+        regulating the force (its integrator cleared)."""
+        _kernels.scatter(self._params, self._leave_indices, self._leave_values)
+
+
 class Controller(Packed):
     """QP-based task-space torque controller for a 7-DoF Franka arm.
 
@@ -454,17 +536,42 @@ class Controller(Packed):
             axis_weights: Tracking axis weights [x, y, z, rx, ry, rz] (board-frame linear
                 axes); by default the normal axis z is released, the rest tracked.
         """
-        R = np.asarray(board_rotation, dtype=float)
-        weights = np.array([1.0, 1.0, 0.0, 1.0, 1.0, 1.0]) if axis_weights is None else axis_weights
-        self.tracking.set_selection(R, weights)
-        self.force.set_desired_force(desired_force_n)
-        self.force.activate(R[:, 2])
+        self.contact_switch(board_rotation, axis_weights).enter(desired_force_n)
 
     def leave_contact(self, board_rotation: NDArray[np.float64] | None = None) -> None:
         """Track all six axes again and stop regulating the force."""
         R = self.tracking.selection_rotation if board_rotation is None else board_rotation
-        self.tracking.set_selection(np.asarray(R, dtype=float), np.ones(6))
-        self.force.deactivate()
+        self.contact_switch(R).leave()
+
+    def contact_switch(
+        self,
+        board_rotation: NDArray[np.float64],
+        axis_weights: NDArray[np.float64] | None = None,
+    ) -> ContactSwitch:
+        """:meth:`enter_contact` and :meth:`leave_contact` checked once, switched later.
+
+        A state machine that knows its board before it runs makes the switch then and calls
+        ``enter()``/``leave()`` on the 1 kHz path: they only copy checked arrays, where the
+        checks cost 15 µs, and 200-450 µs when their code has not run for seconds.
+
+        Args:
+            board_rotation: Board frame in the base frame (columns: in-plane x, in-plane y,
+                normal out of the board).
+            axis_weights: Tracking axis weights in contact [x, y, z, rx, ry, rz] (board-frame
+                linear axes); by default the normal axis z is released, the rest tracked.
+
+        Raises:
+            QpwipeValueError: ``board_rotation`` is not a rotation matrix, or the weights are
+                not six finite numbers >= 0.
+        """
+        R = check_rotation("board_rotation", board_rotation)
+        if axis_weights is None:
+            weights = np.array([1.0, 1.0, 0.0, 1.0, 1.0, 1.0])
+        else:
+            weights = finite_vector("axis_weights", axis_weights, 6)
+            if np.any(weights < 0.0):
+                raise QpwipeValueError(f"axis_weights must be >= 0, got {weights.tolist()}")
+        return ContactSwitch(self, R, weights)
 
     @property
     def in_contact(self) -> bool:
@@ -500,7 +607,8 @@ class Controller(Packed):
         (:attr:`qpwipe.loop.LoopConfig.warm_up_steps`), so that cost is not a missed cycle.
 
         Runs ``steps`` steps on ``state`` tracking ``reference`` (each from the controller's
-        state on entry: the same QP every time), then restores every gain, reference,
+        state on entry: the same QP every time) and one :meth:`hold` (a stop's first
+        command), then restores every gain, reference,
         integrator, the rate limiter's memory, the wrench filter, the command and the
         diagnostics. The solver stays initialised and warm-starts the first real step from the
         warm-up's solution: when ``reference`` is the first cycle's, that is the first QP's
@@ -544,6 +652,7 @@ class Controller(Packed):
             for _ in range(steps):
                 self._params[:] = held  # every warm-up step solves the same QP
                 self.step(state)
+            self.hold(state)  # and a stop's first command
         finally:
             for buffer, copy in buffers:
                 buffer[...] = copy

@@ -586,12 +586,16 @@ class ControlLoop:
         self._signal_flag[0] = 0
         self._warm_up_ns = 0
         try:
+            # The timing arrays first: faulting in their pages (73 bytes a cycle) after the
+            # warm-up would evict what it brought into the caches (the first real solve took
+            # 80-240 µs instead of 15-25).
+            timeline = _Timeline(max_cycles if max_cycles is not None else self.config.capacity)
             # before the GC freeze, so what the warm-up leaves is frozen too
             self._warm_up_ns = self._warm_up()
             previous_handlers = self._install_signal_handlers()
             try:
                 with realtime_section(self.config.hygiene) as status:
-                    return self._run(max_cycles, limit_ns, should_stop, status)
+                    return self._run(timeline, max_cycles, limit_ns, should_stop, status)
             finally:
                 self._restore_signal_handlers(previous_handlers)
         finally:
@@ -657,6 +661,7 @@ class ControlLoop:
 
     def _run(
         self,
+        timeline: _Timeline,
         max_cycles: int | None,
         limit_ns: int,
         should_stop: StopCondition | None,
@@ -673,7 +678,6 @@ class ControlLoop:
                 self.backend.period_s,
                 config.rate_hz,
             )
-        timeline = _Timeline(max_cycles if max_cycles is not None else config.capacity)
         outcome = _Outcome()
         try:
             reason = self._cycles(timing, timeline, outcome, max_cycles, limit_ns, should_stop)

@@ -1055,6 +1055,25 @@ class PathTrajectory:
         self._evaluate_into = path.evaluate_into
         self._compiled = _compiled_parameters(path, profile, self.t_start)
 
+    def start_at(self, t_start: float) -> None:
+        """Move the trajectory in time: it starts at ``t_start`` [s] (and ends ``duration``
+        later); its path and time law are unchanged.
+
+        Meant for a state machine that plans its motions in advance and starts each on the
+        1 kHz path: nothing is allocated or re-planned, where building a
+        :class:`PathTrajectory` costs 40-60 µs, and 100-250 µs when its code has not run for
+        seconds (measured on 2026-12-16; docs/benchmarks.md, "The transitions").
+
+        Raises:
+            QpwipeValueError: ``t_start`` is not a finite real number (the trajectory is
+                left as it was).
+        """
+        self.t_start = finite_float("t_start", t_start)
+        self.t_end = self.t_start + self.duration
+        compiled = self._compiled
+        if compiled is not None:
+            compiled[_kernels.TRAPEZOID_PATH_T_START] = self.t_start
+
     def sample_into(
         self, t: float, p_out: FloatArray, v_out: FloatArray, a_out: FloatArray
     ) -> None:

@@ -23,6 +23,12 @@
     on a solver failure, a limit breach, a state the controller rejects, or no contact where
     the board should be: the safe hold torque from then on, with the reason recorded.
 
+Every motion after the approach (descent, circle, lift-off, return) is planned when the
+behaviour is built, and the contact switch is checked then; a transition only starts the next
+motion (``start_at``) and flips the switch. Planning on the transition's cycle cost 0.35-4.9 ms
+in the paced loop, with the planning code cold after seconds unused (docs/benchmarks.md, "The
+transitions").
+
 Everything is in the base frame, in m, s, N, rad.
 """
 
@@ -46,6 +52,16 @@ from qpwipe.state import RobotState, TorqueCommand
 from qpwipe.trajectory import CircularPath, PathTrajectory, RectilinearPath, TrapezoidalProfile
 
 _T = TypeVar("_T")
+
+_NORMAL_ACCELERATION_M_S2 = 0.2
+"""Acceleration limit of the moves along the board normal, the descent and the lift-off
+[m/s^2]."""
+
+APPROACH_REUSE_RAD = 1e-5
+"""How far [rad] any joint may have moved between :meth:`WipingBehaviour.warm_up` and the
+first cycle for that cycle to start the approach planned in the warm-up. Its reference then
+starts within about 1e-5 m of the tool (the arm reaches about 1 m); an arm at rest moves
+less."""
 
 _MAX_LOSS_EVENTS = 10
 """Contact losses recorded as events; later ones are only counted (``contact_losses``)."""
@@ -181,7 +197,9 @@ class ReferenceSink(Protocol):
         dw: NDArray[np.float64],
     ) -> None: ...
 
-    def press(self, board_rotation: NDArray[np.float64], force_n: float) -> None: ...
+    def press(self, force_n: float) -> None:
+        """Press on the board with ``force_n`` [N] (the first call after a release enters
+        contact)."""
 
     def release(self) -> None: ...
 
@@ -204,12 +222,16 @@ _Arrays = tuple[NDArray[np.float64], ...]
 
 
 class QPSink:
-    """Drives :class:`~qpwipe.controller.Controller`: tracking references, force task."""
+    """Drives :class:`~qpwipe.controller.Controller`: tracking references, force task.
 
-    def __init__(self, controller: Controller) -> None:
+    The contact switch on ``board_rotation`` is checked here, once
+    (:meth:`~qpwipe.controller.Controller.contact_switch`)."""
+
+    def __init__(self, controller: Controller, board_rotation: NDArray[np.float64]) -> None:
         self.controller = controller
         self.command = controller.command
-        self._board_R = np.eye(3)
+        self._switch = controller.contact_switch(board_rotation)
+        self._force = controller.force
         self._pressing = False
 
     def track(self, p, v, a, R, w, dw) -> None:  # type: ignore[no-untyped-def]
@@ -217,17 +239,16 @@ class QPSink:
         _kernels.copy_reference(p, v, a, R, w, dw, t.p_ref, t._vel_ref, t._acc_ref, t.R_ref)
         t.has_reference = True
 
-    def press(self, board_rotation: NDArray[np.float64], force_n: float) -> None:
+    def press(self, force_n: float) -> None:
         if not self._pressing:
-            self.controller.enter_contact(board_rotation, force_n)
-            self._board_R[:] = board_rotation
+            self._switch.enter(force_n)
             self._pressing = True
         else:
-            self.controller.force.desired_force_n = force_n
+            self._force.desired_force_n = force_n
 
     def release(self) -> None:
         if self._pressing:
-            self.controller.leave_contact(self._board_R)
+            self._switch.leave()
             self._pressing = False
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
@@ -254,11 +275,12 @@ class ImpedanceSink:
     """Drives :class:`~qpwipe.impedance.ImpedanceController` the seed's way: the equilibrium
     pose follows the path, and pressing puts it ``force / K`` below the board surface."""
 
-    def __init__(self, controller: ImpedanceController) -> None:
+    def __init__(self, controller: ImpedanceController,
+                 board_rotation: NDArray[np.float64]) -> None:
         self.controller = controller
         self.command = controller.command
         self._depth = 0.0
-        self._normal = np.array([0.0, 0.0, 1.0])
+        self._normal = np.array(board_rotation, dtype=np.float64)[:, 2].copy()
         self._target = np.zeros(3)
 
     def track(self, p, v, a, R, w, dw) -> None:  # type: ignore[no-untyped-def]
@@ -267,8 +289,7 @@ class ImpedanceSink:
             self._target -= self._depth * self._normal
         self.controller.set_target(self._target, R)
 
-    def press(self, board_rotation: NDArray[np.float64], force_n: float) -> None:
-        self._normal[:] = np.asarray(board_rotation)[:, 2]
+    def press(self, force_n: float) -> None:
         stiffness = float(self.controller.stiffness_target[2])
         self._depth = force_n / stiffness if stiffness > 0.0 else 0.0
 
@@ -292,12 +313,14 @@ class ImpedanceSink:
         return None
 
 
-def make_sink(controller: Controller | ImpedanceController) -> ReferenceSink:
-    """The :class:`ReferenceSink` for a QP or impedance controller."""
+def make_sink(controller: Controller | ImpedanceController,
+              board_rotation: NDArray[np.float64]) -> ReferenceSink:
+    """The :class:`ReferenceSink` for a QP or impedance controller on a board whose frame in
+    the base frame is ``board_rotation`` (columns: in-plane x, in-plane y, normal)."""
     if isinstance(controller, Controller):
-        return QPSink(controller)
+        return QPSink(controller, board_rotation)
     if isinstance(controller, ImpedanceController):
-        return ImpedanceSink(controller)
+        return ImpedanceSink(controller, board_rotation)
     raise QpwipeValueError(f"unsupported controller type {type(controller).__name__}")
 
 
@@ -323,8 +346,8 @@ class _PoseSegment:
                  R_start: NDArray[np.float64], R_end: NDArray[np.float64],
                  v_max: float, a_max: float, t_start: float) -> None:
         length = float(np.linalg.norm(end - start))
-        self.R_start = R_start.copy()
-        self.rotvec = pin.log3(R_start.T @ R_end)
+        self.R_start = np.array(R_start, dtype=np.float64)
+        self.rotvec = np.array(pin.log3(R_start.T @ R_end), dtype=np.float64)
         self.axis_base = self.R_start @ self.rotvec  # the rotation axis*angle, base frame
         self.t_start = t_start
         if length < 1e-9:
@@ -340,6 +363,14 @@ class _PoseSegment:
             self.length = length
         self.t_end = t_start + self.profile.t_f
 
+    def start_at(self, t_start: float) -> None:
+        """Start the (planned) move at ``t_start`` [s]: a transition of the state machine
+        on the 1 kHz path, with nothing planned or allocated."""
+        self.t_start = t_start
+        self.t_end = t_start + self.profile.t_f
+        if self.trajectory is not None:
+            self.trajectory.start_at(t_start)
+
     def sample(self, t: float, p: NDArray[np.float64], v: NDArray[np.float64],
                a: NDArray[np.float64], R: NDArray[np.float64], w: NDArray[np.float64],
                dw: NDArray[np.float64]) -> None:
@@ -352,7 +383,8 @@ class _PoseSegment:
         s, ds, dds = self.profile.sample_scalar(t - self.t_start)
         total = self.length if self.length > 0.0 else self.profile.q_f
         frac, dfrac, ddfrac = s / total, ds / total, dds / total
-        np.copyto(R, self.R_start @ pin.exp3(self.rotvec * frac))
+        # compiled: pinocchio's exp3 took 190 µs here when it had not run for seconds
+        _kernels.rotation_slerp_into(self.R_start, self.rotvec, frac, R)
         np.multiply(self.axis_base, dfrac, out=w)
         np.multiply(self.axis_base, ddfrac, out=dw)
 
@@ -382,13 +414,13 @@ class WipingBehaviour:
         config: WipingConfig | None = None,
     ) -> None:
         self.controller = controller
-        self.sink = make_sink(controller)
+        self.command = controller.command
+        self.board = board if board is not None else Board()
+        self.sink = make_sink(controller, self.board.R)
         # the sink's per-cycle methods, bound once (the 1 kHz path)
         self._sink_step = self.sink.step
         self._sink_track = self.sink.track
         self._sink_failed = self.sink.solver_failed
-        self.command = controller.command
-        self.board = board if board is not None else Board()
         self.config = config if config is not None else WipingConfig()
         cfg = self.config
         robot = controller.robot
@@ -424,13 +456,33 @@ class WipingBehaviour:
             arrays = (np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3),
                       np.zeros(3))
         self._p, self._v, self._a, self._R, self._w, self._dw = arrays
+        # Every motion after the approach is planned here, once; a transition only starts
+        # it (start_at): planning on the cycle of the transition cost 0.35-4.9 ms in the
+        # paced loop (its code cold after seconds unused).
+        wipe_R = self.wipe_rotation
+        self._descend = _PoseSegment(
+            self.hover_point,
+            self.hover_point - (cfg.hover_height_m + cfg.descend_depth_m) * n,
+            wipe_R, wipe_R, cfg.descend_speed_m_s, _NORMAL_ACCELERATION_M_S2, 0.0,
+        )
+        self._wipe_path = PathTrajectory(self.circle, self.wipe_profile, 0.0)
+        wipe_end = self._wipe_path.sample(self._wipe_path.t_end)[0]
+        self._retract = _PoseSegment(
+            wipe_end, wipe_end + cfg.retract_distance_m * n, wipe_R, wipe_R,
+            cfg.retract_speed_m_s, _NORMAL_ACCELERATION_M_S2, 0.0,
+        )
+        self._return = _PoseSegment(
+            self._retract.point, self.home_position, wipe_R, self.home_rotation,
+            cfg.approach_velocity_m_s, cfg.approach_acceleration_m_s2, 0.0,
+        )
         self._segment: _PoseSegment | None = None
-        self._wipe_path: PathTrajectory | None = None
         self._t0 = 0.0
         self._contact_time = 0.0
         self._contact_force = 0.0
-        self._hold_point = np.zeros(3)
+        self._hold_point = wipe_end  # where the circle ends: the unloading holds it
         self._started = False
+        self._planned_approach: tuple[NDArray[np.float64], _PoseSegment] | None = None
+        """The joint positions [rad] the warm-up planned the approach from, and that plan."""
         self._lost = False
         self._unload_start = 0.0
 
@@ -476,17 +528,35 @@ class WipingBehaviour:
 
     # ---------------------------------------------------------------- the cycle
     def warm_up(self, state: RobotState, steps: int = 3) -> None:
-        """Pay the first cycle's first-call costs before it: plan and sample a throw-away
-        approach segment from ``state`` (the first cycle plans the real one), then the
-        controller's warm-up on that first reference
+        """Pay the first cycle's costs before it: plan the approach from ``state`` and sample
+        it, check the state's limits once (numba resolves a kernel's types on its first call),
+        then the controller's warm-up on that first reference
         (:meth:`qpwipe.controller.Controller.warm_up`; nothing for the impedance baseline).
-        The behaviour's phase, events, plan and references are not touched. Does nothing once
-        the behaviour has started (its first cycle has paid those costs)."""
+
+        The first cycle starts the planned approach when the arm is still where it was at
+        ``state`` (every joint within :data:`APPROACH_REUSE_RAD`), and plans a new one from
+        its own state otherwise.
+        The behaviour's phase, events and references are not touched. Does nothing once the
+        behaviour has started (its first cycle has paid those costs)."""
         if self._started:
             return
         first = (np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3))
-        self._approach_from(state).sample(state.t, *first)
+        approach = self._approach_from(state)
+        approach.sample(state.t, *first)
+        self._breach(state)
         self.sink.warm_up(state, steps, first)
+        self._planned_approach = (state.q.copy(), approach)
+
+    def _first_approach(self, state: RobotState) -> _PoseSegment:
+        """The approach of the first cycle: the one planned in the warm-up, started now, if
+        the arm has not moved since; else one planned from ``state``."""
+        planned, self._planned_approach = self._planned_approach, None
+        if planned is not None:
+            q_planned, approach = planned
+            if float(np.abs(state.q - q_planned).max()) <= APPROACH_REUSE_RAD:
+                approach.start_at(state.t)
+                return approach
+        return self._approach_from(state)
 
     def _approach_from(self, state: RobotState) -> _PoseSegment:
         """The approach move from the tool's pose at ``state`` to the hover point."""
@@ -503,7 +573,7 @@ class WipingBehaviour:
         if not self._started:
             self._started = True
             self._enter(Phase.APPROACH, t)
-            self._segment = self._approach_from(state)
+            self._segment = self._first_approach(state)
         f, n = state.f_ext, self.normal
         self.measured_force_n = -float(n[0] * f[0] + n[1] * f[1] + n[2] * f[2])
         if self.phase is not _FAULT and self._breach(state):
@@ -541,12 +611,8 @@ class WipingBehaviour:
             seg.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
             if t >= seg.t_end:
                 self._enter(Phase.DESCEND, t)
-                depth = cfg.hover_height_m + cfg.descend_depth_m
-                self._segment = _PoseSegment(
-                    self.hover_point, self.hover_point - depth * self.normal,
-                    self.wipe_rotation, self.wipe_rotation,
-                    cfg.descend_speed_m_s, 0.2, t,
-                )
+                self._descend.start_at(t)
+                self._segment = self._descend
             return
         if self.phase is Phase.DESCEND:
             seg = self._require(seg)
@@ -555,9 +621,7 @@ class WipingBehaviour:
                 self._contact_force = self.measured_force_n
                 self.events.append((t, f"contact at {self.measured_force_n:.2f} N"))
                 self._enter(Phase.WIPE, t)
-                self._wipe_path = PathTrajectory(
-                    self.circle, self.wipe_profile, t + cfg.force_ramp_s
-                )
+                self._wipe_path.start_at(t + cfg.force_ramp_s)
                 # Orientation and angular rates stay at these for the whole phase; the
                 # position rests on the touch point while the force ramps up.
                 self._hold(self.touch_point, self.wipe_rotation)
@@ -574,25 +638,21 @@ class WipingBehaviour:
                 frac = (t - self._unload_start) / cfg.force_ramp_s
                 force = cfg.wipe_force_n + frac * (cfg.release_threshold_n - cfg.wipe_force_n)
                 self.desired_force_n = force
-                self.sink.press(self.board_R, force)
+                self.sink.press(force)
                 self._hold(self._hold_point, self.wipe_rotation)
                 return
-            if self._segment is None or self._segment.t_start < unload_end:
+            seg = self._retract
+            if self._segment is not seg:
                 self.sink.release()
                 self.desired_force_n = 0.0
-                start = self._hold_point.copy()
-                self._segment = _PoseSegment(
-                    start, start + cfg.retract_distance_m * self.normal,
-                    self.wipe_rotation, self.wipe_rotation, cfg.retract_speed_m_s, 0.2, t,
-                )
-            seg = self._segment
+                self.events.append((t, "unloaded: lifting off"))
+                seg.start_at(t)
+                self._segment = seg
             seg.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
             if t >= seg.t_end and self.measured_force_n < cfg.release_threshold_n:
                 self._enter(Phase.RETURN, t)
-                self._segment = _PoseSegment(
-                    seg.point, self.home_position, self.wipe_rotation, self.home_rotation,
-                    cfg.approach_velocity_m_s, cfg.approach_acceleration_m_s2, t,
-                )
+                self._return.start_at(t)
+                self._segment = self._return
             return
         if self.phase is Phase.RETURN:
             seg = self._require(seg)
@@ -624,8 +684,6 @@ class WipingBehaviour:
         """One WIPE cycle at time ``t`` [s]: the force ramp, the path reference, the
         contact-loss bookkeeping and the end of the phase."""
         wipe_path = self._wipe_path
-        if wipe_path is None:
-            raise RuntimeError("WipingBehaviour: WIPE without its path (internal error)")
         cfg = self.config
         contact_time = self._contact_time
         ramp = min(max((t - contact_time) / cfg.force_ramp_s, 0.0), 1.0)
@@ -633,7 +691,7 @@ class WipingBehaviour:
         smooth = ramp * ramp * (3.0 - 2.0 * ramp)
         force = self._contact_force + smooth * (cfg.wipe_force_n - self._contact_force)
         self.desired_force_n = force
-        self.sink.press(self.board_R, force)
+        self.sink.press(force)
         # Before t_start the touch point set on entering WIPE holds (the path's start point);
         # R, w and dw were set then too.
         if t >= wipe_path.t_start:
@@ -653,7 +711,6 @@ class WipingBehaviour:
         if t >= wipe_path.t_end:
             self._enter(Phase.RETRACT, t)
             self._unload_start = t
-            np.copyto(self._hold_point, self._p)
 
     @property
     def expected_duration_s(self) -> float:

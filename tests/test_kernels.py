@@ -66,6 +66,38 @@ def _contact_controller(robot, q: np.ndarray) -> Controller:
     return ctrl
 
 
+def test_rotation_slerp_matches_pinocchio_over_all_angles() -> None:
+    """``R_start @ exp3(f * rotvec)`` against Pinocchio, with angles from 1e-9 rad (the
+    series branch) to just below pi, and fractions over [0, 1]."""
+    rng = np.random.default_rng(5)
+    out = np.empty((3, 3))
+    for k in range(3000):
+        R_start = pin.exp3(rng.normal(size=3))
+        angle = [1e-9, 5e-5, 1e-4, 2e-4, 0.3, 2.0, math.pi - 1e-6][k % 7]
+        axis = rng.normal(size=3)
+        rotvec = axis / np.linalg.norm(axis) * angle
+        fraction = float(rng.uniform(0.0, 1.0)) if k % 5 else float(k % 2)
+        _kernels.rotation_slerp_into(R_start, rotvec, fraction, out)
+        np.testing.assert_allclose(out, R_start @ pin.exp3(fraction * rotvec), rtol=0,
+                                   atol=2e-15)
+        np.testing.assert_allclose(out.T @ out, np.eye(3), rtol=0, atol=2e-15)
+    with pytest.raises(ValueError, match="rotvec"):
+        _kernels.rotation_slerp_into(np.eye(3), np.zeros(4), 0.5, out)
+
+
+def test_scatter_writes_the_given_slots_only() -> None:
+    buffer = np.arange(10.0)
+    _kernels.scatter(buffer, np.array([7, 2, 9]), np.array([-1.0, -2.0, -3.0]))
+    np.testing.assert_array_equal(buffer, [0, 1, -2, 3, 4, 5, 6, -1, 8, -3])
+    with pytest.raises(IndexError, match="outside the buffer"):
+        _kernels.scatter(buffer, np.array([10]), np.array([1.0]))
+    with pytest.raises(IndexError, match="outside the buffer"):
+        _kernels.scatter(buffer, np.array([0, -1]), np.array([1.0, 1.0]))
+    np.testing.assert_array_equal(buffer, [0, 1, -2, 3, 4, 5, 6, -1, 8, -3])  # none written
+    with pytest.raises(ValueError, match="as many indices as values"):
+        _kernels.scatter(buffer, np.array([1, 2]), np.array([1.0]))
+
+
 def test_fused_assembly_equals_the_generic_path_on_every_cycle_of_a_run(robot) -> None:
     """Integrators, the wrench filter and the friction feedforward advance alike in both
     paths; the QP and the integrator states agree on each of 300 cycles. Gains, weights and
@@ -208,7 +240,7 @@ def test_the_sink_copies_a_reference_into_the_tracking_task(robot) -> None:
     rng = np.random.default_rng(9)
     p, v, a, w, dw = (rng.normal(size=3) for _ in range(5))
     R = pin.exp3(rng.normal(size=3))
-    QPSink(ctrl).track(p, v, a, R, w, dw)
+    QPSink(ctrl, np.eye(3)).track(p, v, a, R, w, dw)
     t = ctrl.tracking
     for got, want in ((t.p_ref, p), (t.v_ref, v), (t.a_ref, a), (t.R_ref, R), (t.w_ref, w),
                       (t.dw_ref, dw)):
@@ -258,7 +290,7 @@ def test_compiled_calls_reject_arrays_of_the_wrong_shape(robot) -> None:
     traj = PathTrajectory(path, TrapezoidalProfile(0.0, path.length, 2.0))
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         traj.sample_into(0.5, np.zeros(2), np.zeros(3), np.zeros(3))
-    sink = QPSink(Controller(robot))
+    sink = QPSink(Controller(robot), np.eye(3))
     z3 = np.zeros(3)
     with pytest.raises(ValueError, match="shape"):
         sink.track(z3, z3, z3, np.eye(2), z3, z3)

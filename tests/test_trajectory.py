@@ -534,6 +534,37 @@ def test_sample_into_equals_sample(case: str) -> None:
         np.testing.assert_allclose(a_all[k], a, rtol=0, atol=1e-13)
 
 
+@pytest.mark.parametrize("case", TRAJECTORY_CASES)
+def test_start_at_moves_a_trajectory_in_time(case: str) -> None:
+    """A trajectory planned once and started later with start_at samples exactly as one built
+    with that start time, before, during and after its motion (compiled and Python paths)."""
+    moved = build_trajectory(case)
+    shift = 7.25
+    moved.start_at(moved.t_start + shift)
+    fresh = PathTrajectory(moved.path, moved.profile, moved.t_start)
+    assert moved.t_end == fresh.t_end == pytest.approx(moved.t_start + moved.duration)
+    outputs = [np.empty(3) for _ in range(6)]
+    for t in np.linspace(moved.t_start - 0.5, moved.t_end + 0.5, 201).tolist():
+        moved.sample_into(t, *outputs[:3])
+        fresh.sample_into(t, *outputs[3:])
+        for mine, theirs in zip(outputs[:3], outputs[3:], strict=True):
+            np.testing.assert_array_equal(mine, theirs)
+    times = np.linspace(moved.t_start, moved.t_end, 51)
+    for mine, theirs in zip(moved.sample(times), fresh.sample(times), strict=True):
+        np.testing.assert_array_equal(mine, theirs)
+
+
+def test_start_at_refuses_a_bad_time_and_changes_nothing() -> None:
+    trajectory = build_trajectory("line-trapezoid")
+    before = trajectory.sample(0.3)
+    for bad in (math.nan, math.inf, "soon", None):
+        with pytest.raises(QpwipeValueError, match="t_start must be"):
+            trajectory.start_at(bad)  # type: ignore[arg-type]
+    assert trajectory.t_start == 0.0 and trajectory.t_end == trajectory.duration
+    for mine, theirs in zip(trajectory.sample(0.3), before, strict=True):
+        np.testing.assert_array_equal(mine, theirs)
+
+
 def test_path_trajectory_times_and_holds() -> None:
     circle = CircularPath(SEED_CENTER, SEED_RADIUS)
     profile = TrapezoidalProfile(0.0, 2 * circle.length, 8.0)

@@ -181,3 +181,76 @@ def test_impedance_warm_up_is_harmless(robot) -> None:
     behaviour.warm_up(plant.read())
     behaviour.step(plant.read())
     assert behaviour.phase is Phase.APPROACH and np.all(np.isfinite(behaviour.command.tau_total))
+
+
+def test_transitions_start_motions_planned_in_advance(robot, monkeypatch) -> None:
+    """Warmed up, the behaviour builds no trajectory, time law or contact switch, nor checks a
+    rotation, on any cycle, the first included: every transition starts a motion planned
+    beforehand (the approach in the warm-up). The reference is continuous at the lift-off,
+    and the run still completes."""
+    import qpwipe.controller
+    import qpwipe.tasks.tracking
+    import qpwipe.trajectory
+
+    ctrl = Controller(robot)
+    plant = PinocchioBackend(robot, environment=_board_env(), substeps=4)
+    behaviour = WipingBehaviour(ctrl, Board((0.5, 0.0, BOARD_Z)), SHORT)
+    behaviour.warm_up(plant.read())
+    built: list[str] = []
+
+    def counting(owner: object, name: str) -> None:
+        original = getattr(owner, name)
+
+        def wrapper(*args: object, **kwargs: object) -> object:
+            built.append(name)
+            return original(*args, **kwargs)
+
+        monkeypatch.setattr(owner, name, wrapper)
+
+    counting(qpwipe.trajectory.PathTrajectory, "__init__")
+    counting(qpwipe.trajectory.TrapezoidalProfile, "__init__")
+    counting(qpwipe.controller.Controller, "contact_switch")
+    counting(qpwipe.controller, "check_rotation")
+    counting(qpwipe.tasks.tracking, "check_rotation")
+    references = []
+    event_counts = []
+    for _ in range(20_000):
+        state = plant.read()
+        behaviour.step(state)
+        plant.write(behaviour.command)
+        references.append(behaviour.reference_position.copy())
+        event_counts.append(len(behaviour.events))
+        if behaviour.done or behaviour.phase is Phase.FAULT:
+            break
+    assert behaviour.done, behaviour.fault_reason
+    assert built == []
+    texts = [text for _, text in behaviour.events]
+    assert texts.index("enter RETRACT") < texts.index("unloaded: lifting off") < texts.index(
+        "enter RETURN")
+    lift_off = event_counts.index(texts.index("unloaded: lifting off") + 1)
+    step = np.linalg.norm(references[lift_off] - references[lift_off - 1])
+    assert step < 1e-12  # m: the lift-off starts where the unloading held the tool
+
+
+def test_the_first_cycle_starts_the_warm_ups_approach_only_if_the_arm_has_not_moved(
+        robot) -> None:
+    """The approach planned in the warm-up starts at the warm-up's tool pose; the first cycle
+    keeps it when no joint moved more than APPROACH_REUSE_RAD since, and plans from its own
+    pose otherwise, so the reference never starts away from the tool."""
+    from qpwipe.wiping import APPROACH_REUSE_RAD
+
+    at_warm_up = PinocchioBackend(robot).read()
+    for shift, reused in ((0.0, True), (0.5 * APPROACH_REUSE_RAD, True),
+                          (2.0 * APPROACH_REUSE_RAD, False), (0.01, False)):
+        behaviour = WipingBehaviour(Controller(robot), Board((0.5, 0.0, BOARD_Z)), SHORT)
+        behaviour.warm_up(at_warm_up)
+        first = at_warm_up.copy()
+        first.q[1] += shift
+        first.t += 0.004
+        behaviour.step(first)
+        tool = robot.tool_pose(first.q).translation
+        planned_from = robot.tool_pose(at_warm_up.q).translation
+        expected = planned_from if reused else tool
+        np.testing.assert_allclose(behaviour.reference_position, expected, rtol=0, atol=1e-12)
+        assert np.linalg.norm(behaviour.reference_position - tool) < 1.5 * APPROACH_REUSE_RAD
+        assert behaviour.phase_starts["APPROACH"] == first.t

@@ -116,12 +116,17 @@ class NormalForceTask(Task):
 
     def set_desired_force(self, force_n: float) -> None:
         """Set the desired pressing force [N] (>= 0, <= max_force_n)."""
+        self.desired_force_n = self.check_desired_force(force_n)
+
+    def check_desired_force(self, force_n: float) -> float:
+        """``force_n`` as a float if it is a valid desired force [N] (finite, >= 0,
+        <= max_force_n), else raise naming the rule."""
         f = nonnegative_float("desired force", force_n)
         if f > self.max_force_n:
             raise QpwipeValueError(
                 f"desired force {f} N exceeds the task's max_force_n {self.max_force_n} N"
             )
-        self.desired_force_n = f
+        return f
 
     def activate(self, normal: NDArray[np.float64] | None = None) -> None:
         """Start regulating the force (contact established); keeps the integrator."""

@@ -66,6 +66,9 @@ class CartesianTrackingTask(Task):
     _kp6 = PackedArray()
     _kd6 = PackedArray()
     _integral = PackedArray()
+    axis_weights = PackedArray()
+    """The six per-axis weights ``[x, y, z, rx, ry, rz]`` (6,); see :meth:`set_selection`."""
+    _selected = PackedArray()
 
     def __init__(
         self,
@@ -101,7 +104,7 @@ class CartesianTrackingTask(Task):
         self._rows = np.zeros((6, N_DDQ))
         self._kp6 = np.zeros(6)
         self._kd6 = np.zeros(6)
-        self._selected = np.ones(3, dtype=bool)  # linear axes tracked (weight > 0)
+        self._selected = np.ones(3)  # linear axes tracked (weight > 0): 1.0, else 0.0
         self._update_gain_vectors()
         self.has_reference = False
 
@@ -177,10 +180,11 @@ class CartesianTrackingTask(Task):
         """Set the selection frame (base-frame rotation whose columns are its axes) and the six
         per-axis weights ``[x, y, z, rx, ry, rz]`` (linear axes in the selection frame,
         angular axes in the base frame); a zero weight releases that axis."""
-        self.selection_rotation[:] = check_rotation("selection rotation", rotation)
+        R = check_rotation("selection rotation", rotation)
         w = finite_vector("axis_weights", axis_weights, 6)
         if np.any(w < 0.0):
             raise QpwipeValueError(f"axis_weights must be >= 0, got {w.tolist()}")
+        self.selection_rotation[:] = R
         self.axis_weights[:] = w
         self._update_gain_vectors()
 
