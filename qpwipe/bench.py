@@ -31,7 +31,9 @@ fraction) and the longest run of consecutive misses (the robot stops after 20). 
 Every run also records the time the hypervisor gave this VM's vCPUs to other tenants during
 it (``steal_ms``, the ``steal`` column of ``/proc/stat``, summed over the CPUs), and the work
 (read to write) of its first cycle (``first_cycle_work_us``), which the percentiles leave out;
-the loop warms the controller up before it (``LoopConfig.warm_up_steps``).
+the loop warms the controller up before it (``LoopConfig.warm_up_steps``). The task runs
+also record the cycles on which the behaviour logged an event, its transitions, with their
+compute and work (``event_cycles``, ``event_compute_max_us``; :func:`event_cycles`).
 
 With ``--rounds R`` each setting runs ``R`` times for ``seconds / R``, the settings taking
 turns (in a rotating order), so that a change of the shared host's speed hits them alike; the
@@ -57,7 +59,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -233,6 +235,8 @@ class SimRun:
     states: list[RobotState]
     states_from: str
     """``"WIPE"``, or ``"before WIPE"`` when the run was too short to reach it."""
+    events: list[dict[str, Any]] = field(default_factory=list)
+    """The cycles of the behaviour's transitions (:func:`event_cycles`)."""
 
 
 def run_sim(seconds: float, setting: Setting, record_states: int = 0) -> SimRun:
@@ -251,21 +255,59 @@ def run_sim(seconds: float, setting: Setting, record_states: int = 0) -> SimRun:
     behaviour = WipingBehaviour(controller, board, scenario.task)
     recorded: list[RobotState] = []
     early: list[RobotState] = []
+    config = _loop_config(seconds, setting)
+    # the behaviour's event count after each cycle: the cycles of its transitions
+    event_counts = np.zeros(config.capacity, dtype=np.int32)
+    counts = event_counts.data
+    capacity = config.capacity
+    events = behaviour.events
 
     def hook(cycle: int, state: RobotState, command: Any) -> None:
+        count_events(cycle, state, command)
         if len(recorded) < record_states and behaviour.phase.name == "WIPE":
             recorded.append(state.copy())
         elif len(early) < record_states and not recorded:
             early.append(state.copy())
 
-    loop = ControlLoop(behaviour, backend, _loop_config(seconds, setting),
-                       on_cycle=hook if record_states else None)
+    def count_events(cycle: int, state: RobotState, command: Any) -> None:
+        if cycle < capacity:
+            counts[cycle] = len(events)
+
+    loop = ControlLoop(behaviour, backend, config,
+                       on_cycle=hook if record_states else count_events)
     try:
         report = loop.run(duration_s=seconds)
     finally:
         backend.close()
     return SimRun(report, behaviour.phase.name, controller.diagnostics.failures,
-                  recorded or early, "WIPE" if recorded else "before WIPE")
+                  recorded or early, "WIPE" if recorded else "before WIPE",
+                  event_cycles(report, event_counts, events))
+
+
+def event_cycles(report: LoopReport, event_counts: Any, events: list[tuple[float, str]]
+                 ) -> list[dict[str, Any]]:
+    """The cycles on which the behaviour logged events (its transitions: a new phase, the
+    contact, the lift-off), each with its events and its compute and work [µs].
+
+    Args:
+        report: The run's report; its arrays must hold every cycle (``first_cycle`` 0).
+        event_counts: ``len(behaviour.events)`` after each cycle, by cycle index.
+        events: The behaviour's events.
+    """
+    if report.first_cycle != 0:
+        raise QpwipeValueError("event_cycles needs a report that holds every cycle of its run")
+    n = min(report.recorded, len(event_counts))
+    counts = np.asarray(event_counts[:n])
+    previous = np.concatenate(([0], counts[:-1]))
+    return [
+        {
+            "cycle": int(cycle),
+            "events": [text for _, text in events[int(previous[cycle]):int(counts[cycle])]],
+            "compute_us": float(report.compute_ns[cycle]) * 1e-3,
+            "work_us": float(report.work_ns[cycle]) * 1e-3,
+        }
+        for cycle in np.nonzero(counts != previous)[0]
+    ]
 
 
 def _loop_config(seconds: float, setting: Setting) -> LoopConfig:
@@ -327,6 +369,10 @@ def run_settings(
             for run in runs[name]
         ]
         summary["host_work_s"] = settings[name].host_work_s
+        # the transitions' cycles (planned ahead since 2026-12-16: no re-planning on them)
+        summary["event_cycles"] = [run.events for run in runs[name]]
+        event_compute = [e["compute_us"] for run in runs[name] for e in run.events]
+        summary["event_compute_max_us"] = max(event_compute) if event_compute else None
         summaries[name] = summary
     return summaries, states
 

@@ -6,10 +6,12 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from qpwipe.bench import loop_settings
 from qpwipe.cli.bench import main
+from qpwipe.errors import QpwipeValueError
 
 
 def test_settings_differ_in_what_they_name() -> None:
@@ -62,6 +64,14 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
         assert len(run["first_cycle_work_us"]) == 2
         assert all(v > 0.0 for v in run["first_cycle_work_us"])
         assert all(v is None or v >= 0.0 for v in run["steal_ms"])
+    for name in ("default", "one-sleep"):  # each round's first cycle starts the approach
+        rounds = results["runs"][name]["event_cycles"]
+        assert [[e["cycle"] for e in r] for r in rounds] == [[0], [0]]
+        assert all(r[0]["events"] == ["enter APPROACH"] and r[0]["compute_us"] > 0.0
+                   for r in rounds)
+        assert results["runs"][name]["event_compute_max_us"] == max(
+            r[0]["compute_us"] for r in rounds)
+    assert results["runs"]["host"]["event_cycles"] == [[], []]
     assert results["runs"]["one-sleep"]["sleep_chunk_s"] is None
     host = results["runs"]["host"]
     assert host["host_work_s"] == 100e-6 and results["runs"]["default"]["host_work_s"] is None
@@ -158,3 +168,23 @@ def test_first_cycle_benchmark_runs(tmp_path: Path) -> None:
     for name, (run,) in trials.items():
         assert len(run["work_us"]) == 3 and all(w > 0.0 for w in run["work_us"]), name
     assert set(results["summary"]["warm-up"]) >= {"first_work_us_median", "first_cycle_misses"}
+
+
+def test_event_cycles_finds_the_cycles_that_logged_events() -> None:
+    import dataclasses
+
+    from qpwipe.bench import _ClockOnly, _SpinController, event_cycles
+    from qpwipe.loop import ControlLoop, LoopConfig
+
+    report = ControlLoop(_SpinController(0.0), _ClockOnly(),
+                         LoopConfig(realtime=False, warm_up_steps=0)).run(max_cycles=10)
+    events = [(0.0, "a"), (0.004, "b"), (0.004, "c"), (0.009, "d")]
+    counts = np.array([1, 1, 1, 1, 3, 3, 3, 3, 3, 4])
+    found = event_cycles(report, counts, events)
+    assert [(e["cycle"], e["events"]) for e in found] == [(0, ["a"]), (4, ["b", "c"]),
+                                                          (9, ["d"])]
+    for e in found:
+        assert e["compute_us"] == report.compute_ns[e["cycle"]] * 1e-3
+        assert e["work_us"] == report.work_ns[e["cycle"]] * 1e-3
+    with pytest.raises(QpwipeValueError, match="holds every cycle"):
+        event_cycles(dataclasses.replace(report, first_cycle=5), counts, events)

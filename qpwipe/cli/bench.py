@@ -35,6 +35,13 @@ def print_summary(name: str, s: dict[str, Any]) -> None:
     if first and all(v is not None for v in first):
         print(f"  first cycle work {' '.join(f'{v:.0f}' for v in first)} us (warm-up "
               f"{s.get('warm_up_us', 0.0):.0f} us before it)")
+    event_rounds = s.get("event_cycles") or []
+    transitions = [e for run in event_rounds for e in run]
+    if transitions:
+        worst = max(transitions, key=lambda e: e["compute_us"])
+        print(f"  {len(transitions)} transition cycles: compute max {worst['compute_us']:.0f} "
+              f"us ({', '.join(worst['events'])}), work max "
+              f"{max(e['work_us'] for e in transitions):.0f} us")
     steal = s.get("steal_ms")
     if steal and all(v is not None for v in steal):
         print(f"  steal (vCPUs given to other tenants) {' '.join(f'{v:.0f}' for v in steal)} ms")
