@@ -141,6 +141,11 @@ class ImpedanceController:
             "tau_d_prev", tau_d_prev, 7)
         self._initialised = False
 
+    def check_state(self, state: RobotState) -> None:
+        """Raise :class:`~qpwipe.errors.InvalidStateError` naming the field if ``state`` is
+        unusable (NaN/inf, a wrong shape or a joint beyond its limit)."""
+        self._checker.check(state)
+
     def step(self, state: RobotState) -> NDArray[np.float64]:
         """One cycle of the impedance law; returns the total torque [N m], gravity included.
 

@@ -537,9 +537,15 @@ class WipingBehaviour:
         ``state`` (every joint within :data:`APPROACH_REUSE_RAD`), and plans a new one from
         its own state otherwise.
         The behaviour's phase, events and references are not touched. Does nothing once the
-        behaviour has started (its first cycle has paid those costs)."""
+        behaviour has started (its first cycle has paid those costs).
+
+        Raises:
+            InvalidStateError: ``state`` is unusable (the controller's check names the field);
+                nothing is changed.
+        """
         if self._started:
             return
+        self.controller.check_state(state)
         first = (np.zeros(3), np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3))
         approach = self._approach_from(state)
         approach.sample(state.t, *first)
@@ -568,11 +574,22 @@ class WipingBehaviour:
                             cfg.approach_acceleration_m_s2, state.t)
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
-        """Advance the state machine, set references, and compute this cycle's torque [N m]."""
+        """Advance the state machine, set references, and compute this cycle's torque [N m].
+
+        Raises:
+            InvalidStateError: the controller rejects ``state`` (the field named); the
+                behaviour enters FAULT first.
+        """
         t = state.t
         if not self._started:
             self._started = True
             self._enter(Phase.APPROACH, t)
+            try:
+                # before planning from it: a state the planning cannot read is named
+                self.controller.check_state(state)
+            except InvalidStateError as exc:
+                self._fault(t, f"state rejected: {exc}")
+                raise
             self._segment = self._first_approach(state)
         f, n = state.f_ext, self.normal
         self.measured_force_n = -float(n[0] * f[0] + n[1] * f[1] + n[2] * f[2])

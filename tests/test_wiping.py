@@ -254,3 +254,35 @@ def test_the_first_cycle_starts_the_warm_ups_approach_only_if_the_arm_has_not_mo
         np.testing.assert_allclose(behaviour.reference_position, expected, rtol=0, atol=1e-12)
         assert np.linalg.norm(behaviour.reference_position - tool) < 1.5 * APPROACH_REUSE_RAD
         assert behaviour.phase_starts["APPROACH"] == first.t
+
+
+@pytest.mark.parametrize("kind", ["qp", "impedance"])
+def test_a_bad_first_state_is_named_before_anything_is_planned_from_it(robot, kind) -> None:
+    """A state of the wrong shape, or with NaN, on the warm-up or the first cycle raises the
+    controller's InvalidStateError naming the field (not an error from the planning): the
+    warm-up changes nothing, the first cycle faults the task."""
+    from qpwipe.errors import InvalidStateError
+
+    def make() -> WipingBehaviour:
+        ctrl = Controller(robot) if kind == "qp" else ImpedanceController(robot)
+        return WipingBehaviour(ctrl, Board((0.5, 0.0, BOARD_Z)), SHORT)
+
+    good = PinocchioBackend(robot).read()
+    short = good.copy()
+    short.q = np.zeros(6)
+    nan = good.copy()
+    nan.dq[2] = np.nan
+    for bad, message in ((short, r"q: must be an array of shape \(7,\)"),
+                         (nan, "dq: must be finite")):
+        behaviour = make()
+        with pytest.raises(InvalidStateError, match=message):
+            behaviour.warm_up(bad)
+        assert behaviour.events == [] and behaviour._planned_approach is None
+        behaviour.warm_up(good)  # still usable
+        behaviour.step(good)
+        assert behaviour.phase is Phase.APPROACH
+        behaviour = make()
+        with pytest.raises(InvalidStateError, match=message):
+            behaviour.step(bad)
+        assert behaviour.phase is Phase.FAULT
+        assert "state rejected" in (behaviour.fault_reason or "")
