@@ -33,7 +33,9 @@ it (``steal_ms``, the ``steal`` column of ``/proc/stat``, summed over the CPUs),
 (read to write) of its first cycle (``first_cycle_work_us``), which the percentiles leave out;
 the loop warms the controller up before it (``LoopConfig.warm_up_steps``). The task runs
 also record the cycles on which the behaviour logged an event, its transitions, with their
-compute and work (``event_cycles``, ``event_compute_max_us``; :func:`event_cycles`).
+compute and work (``event_cycles``; ``event_compute_max_us``, their maximum after the first
+cycle; :func:`event_cycles`); the hook that counts the events adds about 0.1-0.3 µs to a cycle's
+``hook`` time.
 
 With ``--rounds R`` each setting runs ``R`` times for ``seconds / R``, the settings taking
 turns (in a rotating order), so that a change of the shared host's speed hits them alike; the
@@ -258,6 +260,7 @@ def run_sim(seconds: float, setting: Setting, record_states: int = 0) -> SimRun:
     config = _loop_config(seconds, setting)
     # the behaviour's event count after each cycle: the cycles of its transitions
     event_counts = np.zeros(config.capacity, dtype=np.int32)
+    event_counts.fill(0)  # fault its pages in now, not in the hook
     counts = event_counts.data
     capacity = config.capacity
     events = behaviour.events
@@ -369,9 +372,11 @@ def run_settings(
             for run in runs[name]
         ]
         summary["host_work_s"] = settings[name].host_work_s
-        # the transitions' cycles (planned ahead since 2026-12-16: no re-planning on them)
+        # the transitions' cycles (planned ahead since 2026-12-16: no re-planning on them);
+        # the maximum leaves out the first cycle, which first_cycle_work_us covers
         summary["event_cycles"] = [run.events for run in runs[name]]
-        event_compute = [e["compute_us"] for run in runs[name] for e in run.events]
+        event_compute = [e["compute_us"] for run in runs[name] for e in run.events
+                         if e["cycle"] > 0]
         summary["event_compute_max_us"] = max(event_compute) if event_compute else None
         summaries[name] = summary
     return summaries, states

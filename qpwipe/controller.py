@@ -295,6 +295,9 @@ class ContactSwitch:
         rotation: The board frame in the base frame (3, 3), checked.
         contact_weights: The tracking axis weights in contact (6,), checked.
         normal: The board normal (3,), base frame, unit, out of the board.
+
+    The three are read-only: the switch writes what it was prepared with (make a new one for
+    another board or other weights).
     """
 
     __slots__ = ("_enter_indices", "_enter_values", "_force", "_leave_indices",
@@ -302,10 +305,12 @@ class ContactSwitch:
 
     def __init__(self, controller: Controller, rotation: NDArray[np.float64],
                  contact_weights: NDArray[np.float64]) -> None:
+        normal = rotation[:, 2]
         self.rotation = rotation
         self.contact_weights = contact_weights
-        normal = rotation[:, 2]
         self.normal = normal / float(np.linalg.norm(normal))
+        for array in (self.rotation, self.contact_weights, self.normal):
+            array.setflags(write=False)  # what the switch was prepared with: a snapshot
         self._params = controller._params
         self._force = controller.force
         offsets = _kernels.PARAMS.offsets

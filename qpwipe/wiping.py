@@ -44,11 +44,12 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from qpwipe import _kernels
-from qpwipe._validation import finite_vector, nonnegative_float, positive_float
+from qpwipe._validation import finite_float, finite_vector, nonnegative_float, positive_float
 from qpwipe.controller import Controller
 from qpwipe.errors import InvalidStateError, QpwipeValueError
 from qpwipe.impedance import ImpedanceController
 from qpwipe.state import RobotState, TorqueCommand
+from qpwipe.tasks.tracking import check_rotation
 from qpwipe.trajectory import CircularPath, PathTrajectory, RectilinearPath, TrapezoidalProfile
 
 _T = TypeVar("_T")
@@ -280,7 +281,7 @@ class ImpedanceSink:
         self.controller = controller
         self.command = controller.command
         self._depth = 0.0
-        self._normal = np.array(board_rotation, dtype=np.float64)[:, 2].copy()
+        self._normal = check_rotation("board_rotation", board_rotation)[:, 2].copy()
         self._target = np.zeros(3)
 
     def track(self, p, v, a, R, w, dw) -> None:  # type: ignore[no-untyped-def]
@@ -366,6 +367,7 @@ class _PoseSegment:
     def start_at(self, t_start: float) -> None:
         """Start the (planned) move at ``t_start`` [s]: a transition of the state machine
         on the 1 kHz path, with nothing planned or allocated."""
+        t_start = finite_float("t_start", t_start)  # checked before anything moves
         self.t_start = t_start
         self.t_end = t_start + self.profile.t_f
         if self.trajectory is not None:
@@ -500,6 +502,9 @@ class WipingBehaviour:
 
     def _fault(self, t: float, reason: str) -> None:
         if self.phase is not Phase.FAULT:
+            # the controller leaves contact mode (the hold does not use it; a later task on
+            # the same controller starts in free space)
+            self.sink.release()
             self.fault_reason = reason
             self._enter(Phase.FAULT, t)
             self.events.append((t, f"fault: {reason}"))

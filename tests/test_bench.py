@@ -69,8 +69,8 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
         assert [[e["cycle"] for e in r] for r in rounds] == [[0], [0]]
         assert all(r[0]["events"] == ["enter APPROACH"] and r[0]["compute_us"] > 0.0
                    for r in rounds)
-        assert results["runs"][name]["event_compute_max_us"] == max(
-            r[0]["compute_us"] for r in rounds)
+        # too short to reach the descent: no transition after the first cycle
+        assert results["runs"][name]["event_compute_max_us"] is None
     assert results["runs"]["host"]["event_cycles"] == [[], []]
     assert results["runs"]["one-sleep"]["sleep_chunk_s"] is None
     host = results["runs"]["host"]

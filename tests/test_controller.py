@@ -455,3 +455,36 @@ def test_the_contact_switch_refuses_bad_input_and_changes_nothing(robot) -> None
         ctrl.enter_contact(np.eye(3), math.nan)
     np.testing.assert_array_equal(ctrl._params, params)
     assert not ctrl.in_contact
+
+
+def test_a_gain_assigned_directly_takes_effect_like_set_gains(robot) -> None:
+    """``tracking.kp_pos = ...`` refreshes the per-axis gains the assembly reads, as
+    ``set_task_gains`` does, in and out of contact (the contact switch no longer refreshes
+    them as a side effect)."""
+    assigned, by_api = Controller(robot), Controller(robot)
+    pose = robot.tool_pose(robot.q_home)
+    rng = np.random.default_rng(6)
+    for ctrl in (assigned, by_api):
+        ctrl.tracking.set_reference(pose.translation + 0.01, rotation=pose.rotation)
+    assigned.tracking.kp_pos = 150.0
+    assigned.tracking.kd_rot = 12.0
+    by_api.set_task_gains("tracking", kp_pos=150.0, kd_rot=12.0)
+    np.testing.assert_array_equal(assigned.tracking._kp6, [150.0] * 3 + [400.0] * 3)
+    np.testing.assert_array_equal(assigned.tracking._kd6, [60.0] * 3 + [12.0] * 3)
+    for k in range(40):
+        if k == 20:
+            for ctrl in (assigned, by_api):
+                ctrl.enter_contact(np.eye(3), 6.0)
+        state = RobotState.from_values(robot.q_home + rng.normal(size=7) * 0.01,
+                                       rng.normal(size=7) * 0.05, rng.normal(size=6))
+        assigned.step(state)
+        by_api.step(state)
+        np.testing.assert_allclose(assigned.command.tau_total, by_api.command.tau_total,
+                                   rtol=0, atol=1e-8)
+
+
+def test_the_contact_switch_is_a_read_only_snapshot(robot) -> None:
+    switch = Controller(robot).contact_switch(np.eye(3))
+    for array in (switch.rotation, switch.contact_weights, switch.normal):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 2.0

@@ -230,6 +230,10 @@ def test_transitions_start_motions_planned_in_advance(robot, monkeypatch) -> Non
     lift_off = event_counts.index(texts.index("unloaded: lifting off") + 1)
     step = np.linalg.norm(references[lift_off] - references[lift_off - 1])
     assert step < 1e-12  # m: the lift-off starts where the unloading held the tool
+    # and the unloading holds the tool where the circle ended (the planned end point)
+    wipe_end = event_counts.index(texts.index("enter RETRACT") + 1)
+    step = np.linalg.norm(references[wipe_end + 1] - references[wipe_end])
+    assert step < 1e-12
 
 
 def test_the_first_cycle_starts_the_warm_ups_approach_only_if_the_arm_has_not_moved(
@@ -286,3 +290,41 @@ def test_a_bad_first_state_is_named_before_anything_is_planned_from_it(robot, ki
             behaviour.step(bad)
         assert behaviour.phase is Phase.FAULT
         assert "state rejected" in (behaviour.fault_reason or "")
+
+
+def test_a_fault_while_wiping_leaves_contact_mode(robot) -> None:
+    """A fault during WIPE releases the contact: the controller tracks all six axes again, so
+    a later task on the same controller does not start with its normal axis released."""
+    ctrl = Controller(robot)
+    plant = PinocchioBackend(robot, environment=_board_env(), substeps=4)
+    behaviour = WipingBehaviour(ctrl, Board((0.5, 0.0, BOARD_Z)), SHORT)
+    state = plant.read()
+    for _ in range(20_000):
+        behaviour.step(state)
+        plant.write(behaviour.command)
+        state = plant.read()
+        if behaviour.phase is Phase.WIPE and ctrl.in_contact:
+            break
+    assert behaviour.phase is Phase.WIPE and ctrl.in_contact
+    state.dq[2] = robot.limits.dq_max[2] + 0.1
+    behaviour.step(state)
+    assert behaviour.phase is Phase.FAULT and "joint 3 velocity" in (behaviour.fault_reason or "")
+    assert not ctrl.in_contact
+    np.testing.assert_array_equal(ctrl.tracking.axis_weights, np.ones(6))
+    assert behaviour.command.safe
+
+
+def test_a_board_that_is_not_a_rotation_is_refused_when_the_task_is_built(robot) -> None:
+    skewed = Board((0.5, 0.0, BOARD_Z), ((1.0, 0.2, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
+    for ctrl in (Controller(robot), ImpedanceController(robot)):
+        with pytest.raises(QpwipeValueError, match="board_rotation must be a rotation matrix"):
+            WipingBehaviour(ctrl, skewed, SHORT)
+
+
+def test_a_planned_segment_refuses_a_bad_start_time_and_does_not_move(robot) -> None:
+    behaviour = WipingBehaviour(Controller(robot), Board((0.5, 0.0, BOARD_Z)), SHORT)
+    descend = behaviour._descend
+    before = (descend.t_start, descend.t_end, descend.trajectory.t_start)
+    with pytest.raises(QpwipeValueError, match="t_start must be finite"):
+        descend.start_at(float("nan"))
+    assert (descend.t_start, descend.t_end, descend.trajectory.t_start) == before

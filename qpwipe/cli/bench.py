@@ -36,11 +36,11 @@ def print_summary(name: str, s: dict[str, Any]) -> None:
         print(f"  first cycle work {' '.join(f'{v:.0f}' for v in first)} us (warm-up "
               f"{s.get('warm_up_us', 0.0):.0f} us before it)")
     event_rounds = s.get("event_cycles") or []
-    transitions = [e for run in event_rounds for e in run]
+    transitions = [e for run in event_rounds for e in run if e["cycle"] > 0]
     if transitions:
         worst = max(transitions, key=lambda e: e["compute_us"])
-        print(f"  {len(transitions)} transition cycles: compute max {worst['compute_us']:.0f} "
-              f"us ({', '.join(worst['events'])}), work max "
+        print(f"  {len(transitions)} transition cycles after the first: compute max "
+              f"{worst['compute_us']:.0f} us ({', '.join(worst['events'])}), work max "
               f"{max(e['work_us'] for e in transitions):.0f} us")
     steal = s.get("steal_ms")
     if steal and all(v is not None for v in steal):

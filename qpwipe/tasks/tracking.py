@@ -23,6 +23,17 @@ def check_rotation(name: str, value: object) -> NDArray[np.float64]:
     return R
 
 
+class _StiffnessGain(PackedFloat):
+    """A PD gain of the tracking task: assigning it also refreshes the per-axis gain vectors
+    (``_kp6``, ``_kd6``) that the assembly reads, so ``task.kp_pos = 100`` takes effect on
+    the next step as :meth:`CartesianTrackingTask.set_gains` does."""
+
+    def __set__(self, obj: object, value: float) -> None:
+        super().__set__(obj, value)
+        if _KD6_SLOT in obj.__dict__:  # not while __init__ is still setting the gains
+            obj._update_pd_vectors()  # type: ignore[attr-defined]
+
+
 class CartesianTrackingTask(Task):
     """Track a tool reference ``(p, v, a)`` and an orientation reference, per axis.
 
@@ -48,10 +59,10 @@ class CartesianTrackingTask(Task):
     """
 
     scalar_names = _kernels.TRACKING_SCALARS
-    kp_pos = PackedFloat()
-    kd_pos = PackedFloat()
-    kp_rot = PackedFloat()
-    kd_rot = PackedFloat()
+    kp_pos = _StiffnessGain()
+    kd_pos = _StiffnessGain()
+    kp_rot = _StiffnessGain()
+    kd_rot = _StiffnessGain()
     ki_pos = PackedFloat()
     integral_limit_m_s = PackedFloat()
     p_ref = PackedArray()
@@ -128,9 +139,12 @@ class CartesianTrackingTask(Task):
         """Reference angular acceleration [rad/s^2], base frame (a view)."""
         return self._acc_ref[3:]
 
-    def _update_gain_vectors(self) -> None:
+    def _update_pd_vectors(self) -> None:
         self._kp6[:3], self._kp6[3:] = self.kp_pos, self.kp_rot
         self._kd6[:3], self._kd6[3:] = self.kd_pos, self.kd_rot
+
+    def _update_gain_vectors(self) -> None:
+        self._update_pd_vectors()
         np.sqrt(self.axis_weights, out=self._sqrt_w[:, 0])
         np.greater(self.axis_weights[:3], 0.0, out=self._selected)
 
@@ -248,3 +262,7 @@ class CartesianTrackingTask(Task):
     def reset(self) -> None:
         """Clear the position integrator."""
         self._integral[:] = 0.0
+
+
+_KD6_SLOT = CartesianTrackingTask.__dict__["_kd6"].slot
+"""Where an instance keeps ``_kd6`` (set last of the gain vectors in ``__init__``)."""
