@@ -72,6 +72,10 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
         # too short to reach the descent: no transition after the first cycle
         assert results["runs"][name]["event_compute_max_us"] is None
     assert results["runs"]["host"]["event_cycles"] == [[], []]
+    for run in results["runs"].values():
+        assert set(run["targets"]) == {"compute_p99.9_us", "work_max_us", "miss_fraction",
+                                       "longest_miss_run", "all_met"}
+        assert run["targets"]["work_max_us"]["value"] == run["work_us"]["max"]
     assert results["runs"]["one-sleep"]["sleep_chunk_s"] is None
     host = results["runs"]["host"]
     assert host["host_work_s"] == 100e-6 and results["runs"]["default"]["host_work_s"] is None
@@ -80,7 +84,7 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
     assert results["throughput"]["steps"] > 0
     assert results["machine"]["numpy_add7_ns"] > 0.0
     printed = capsys.readouterr().out
-    assert "[default]" in printed and "[throughput]" in printed
+    assert "[default]" in printed and "[throughput]" in printed and "[targets]" in printed
 
 
 def test_unknown_settings_and_too_short_rounds_are_rejected(capsys) -> None:
@@ -188,3 +192,23 @@ def test_event_cycles_finds_the_cycles_that_logged_events() -> None:
         assert e["work_us"] == report.work_ns[e["cycle"]] * 1e-3
     with pytest.raises(QpwipeValueError, match="holds every cycle"):
         event_cycles(dataclasses.replace(report, first_cycle=5), counts, events)
+
+
+def test_target_verdicts_apply_the_four_limits() -> None:
+    from qpwipe.bench import target_verdicts
+
+    def summary(p999: float | None, work_max: float | None, fraction: float, run: int) -> dict:
+        return {"compute_us": {"p99.9": p999}, "work_us": {"max": work_max},
+                "miss_fraction": fraction, "longest_miss_run": run}
+
+    met = target_verdicts(summary(300.0, 1000.0, 0.001, 19))
+    assert met["all_met"] and all(met[k]["met"] for k in ("compute_p99.9_us", "work_max_us",
+                                                           "miss_fraction", "longest_miss_run"))
+    assert met["longest_miss_run"] == {"value": 19, "limit": 20, "met": True}
+    for bad, key in (((300.1, 1000.0, 0.001, 19), "compute_p99.9_us"),
+                     ((300.0, 1000.1, 0.001, 19), "work_max_us"),
+                     ((300.0, 1000.0, 0.0011, 19), "miss_fraction"),
+                     ((300.0, 1000.0, 0.001, 20), "longest_miss_run"),
+                     ((None, None, 0.0, 0), "compute_p99.9_us")):
+        verdict = target_verdicts(summary(*bad))
+        assert not verdict[key]["met"] and not verdict["all_met"], bad

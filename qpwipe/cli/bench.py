@@ -47,6 +47,26 @@ def print_summary(name: str, s: dict[str, Any]) -> None:
         print(f"  steal (vCPUs given to other tenants) {' '.join(f'{v:.0f}' for v in steal)} ms")
 
 
+def print_targets(runs: dict[str, dict[str, Any]]) -> None:
+    """One line per setting: the four targets of the 1 kHz loop, met or not."""
+    print("[targets] compute p99.9 <= 300 us | no cycle's work over 1 ms | misses <= 0.1 % | "
+          "fewer than 20 in a row")
+    for name, summary in runs.items():
+        t = summary.get("targets")
+        if not t:
+            continue
+
+        cells = [
+            f"{t[key]['value'] * scale:{fmt}}{unit} {'ok' if t[key]['met'] else 'NO'}"
+            for key, scale, fmt, unit in (("compute_p99.9_us", 1, ".0f", " us"),
+                                          ("work_max_us", 1, ".0f", " us"),
+                                          ("miss_fraction", 100, ".3f", " %"),
+                                          ("longest_miss_run", 1, "d", ""))
+        ]
+        host = " (no controller: the host's share)" if summary.get("host_work_s") else ""
+        print(f"  {name:<12} " + " | ".join(cells) + host)
+
+
 def print_franka(name: str, results: dict[str, Any]) -> None:
     loop, stub = results["loop"], results["stub"]
     if results["aborted"]:
@@ -103,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
                    "rounds": args.rounds, "runs": runs}
         for name, summary in runs.items():
             print_summary(name, summary)
+        print_targets(runs)
         if states:
             tp = throughput(states, args.throughput_seconds)
             results["throughput"] = tp
