@@ -26,7 +26,12 @@ fraction) and the longest run of consecutive misses (the robot stops after 20). 
   and period maxima are the host's share for this way of waiting (the hypervisor taking the
   vCPU away), which no controller code can remove; read the other settings against it;
 * ``host-spin``: the host baseline with ``spin``'s waits (the whole wait spun): the host's
-  share when the vCPU never halts.
+  share when the vCPU never halts;
+* ``host-fixed``, ``host-fixed-spin``: the two host baselines with a fixed amount of work per
+  cycle (a fixed number of numpy calls that take 100 µs back to back) instead of 100 µs on
+  the clock. A clock spin is stretched only when the host takes the vCPU away; real work is
+  also stretched when the host slows the vCPU down (noisy neighbours, cold caches), as the
+  controller's is. Since 2026-12-16.
 
 Every run also records the time the hypervisor gave this VM's vCPUs to other tenants during
 it (``steal_ms``, the ``steal`` column of ``/proc/stat``, summed over the CPUs), and the work
@@ -129,13 +134,17 @@ class Setting:
         sleep_chunk_s: ``LoopConfig.sleep_chunk_s`` [s] (None: one sleep per wait).
         spin_margin_s: ``LoopConfig.spin_margin_s`` [s] (a whole period: never sleep).
         host_work_s: None for the wiping task; else the host baseline: no controller and no
-            simulation, each cycle's work a spin of this long [s] on the clock.
+            simulation, each cycle's work a spin of this long [s] on the clock, or (with
+            ``host_fixed_work``) a fixed amount of work that takes this long back to back.
     """
 
     hygiene: RealtimeConfig
     sleep_chunk_s: float | None = LoopConfig().sleep_chunk_s
     spin_margin_s: float = LoopConfig().spin_margin_s
     host_work_s: float | None = None
+    host_fixed_work: bool = False
+    """For a host baseline: the work is a fixed number of numpy calls (calibrated to take
+    ``host_work_s`` back to back) instead of a fixed time on the clock."""
 
 
 def loop_settings() -> dict[str, Setting]:
@@ -156,6 +165,9 @@ def loop_settings() -> dict[str, Setting]:
         "host": Setting(default, host_work_s=HOST_WORK_S),
         "host-spin": Setting(default, spin_margin_s=wait_settings("spin")[1],
                              host_work_s=HOST_WORK_S),
+        "host-fixed": Setting(default, host_work_s=HOST_WORK_S, host_fixed_work=True),
+        "host-fixed-spin": Setting(default, spin_margin_s=wait_settings("spin")[1],
+                                   host_work_s=HOST_WORK_S, host_fixed_work=True),
     }
 
 
@@ -193,6 +205,24 @@ class _SpinController:
         return self.command.tau_total
 
     def hold(self, state: RobotState) -> Any:
+        return self.command.tau_total
+
+
+class _FixedWorkController(_SpinController):
+    """The fixed-work host baseline's controller: each step makes the same number of
+    7-element ``np.add`` calls, as many as take ``work_s`` [s] back to back (the fastest of 5
+    batches, measured when built). A spin on the clock takes its time whatever the CPU does;
+    this work, like the controller's, takes longer when the host slows the vCPU down."""
+
+    def __init__(self, work_s: float) -> None:
+        super().__init__(work_s)
+        self._a, self._b, self._out = np.zeros(7), np.ones(7), np.zeros(7)
+        self.calls = max(1, round(work_s * 1e9 / _numpy_call_ns(repeat=5)))
+
+    def step(self, state: RobotState) -> Any:
+        add, a, b, out = np.add, self._a, self._b, self._out
+        for _ in range(self.calls):
+            add(a, b, out=out)
         return self.command.tau_total
 
 
@@ -321,7 +351,9 @@ def _loop_config(seconds: float, setting: Setting) -> LoopConfig:
 
 
 def _run_host(seconds: float, setting: Setting, work_s: float) -> SimRun:
-    loop = ControlLoop(_SpinController(work_s), _ClockOnly(), _loop_config(seconds, setting))
+    controller = (_FixedWorkController(work_s) if setting.host_fixed_work
+                  else _SpinController(work_s))
+    loop = ControlLoop(controller, _ClockOnly(), _loop_config(seconds, setting))
     return SimRun(loop.run(duration_s=seconds), "-", 0, [], "-")
 
 
@@ -372,6 +404,7 @@ def run_settings(
             for run in runs[name]
         ]
         summary["host_work_s"] = settings[name].host_work_s
+        summary["host_fixed_work"] = settings[name].host_fixed_work
         # the transitions' cycles (planned ahead since 2026-12-16: no re-planning on them);
         # the maximum leaves out the first cycle, which first_cycle_work_us covers
         summary["event_cycles"] = [run.events for run in runs[name]]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -20,7 +21,8 @@ def test_settings_differ_in_what_they_name() -> None:
 
     settings = loop_settings()
     assert list(settings) == ["default", "one-sleep", "sleep-100us", "spin", "spin-400us",
-                              "gc-on", "mlock", "rt-sched", "off", "host", "host-spin"]
+                              "gc-on", "mlock", "rt-sched", "off", "host", "host-spin",
+                              "host-fixed", "host-fixed-spin"]
     default = settings["default"]
     # "default" is what a LoopConfig() uses
     assert default.hygiene == LoopConfig().hygiene == RealtimeConfig()
@@ -42,6 +44,10 @@ def test_settings_differ_in_what_they_name() -> None:
         default.hygiene, default.sleep_chunk_s, default.spin_margin_s)
     assert host.host_work_s == 100e-6 == settings["host-spin"].host_work_s
     assert settings["host-spin"].spin_margin_s == settings["spin"].spin_margin_s
+    # the fixed-work baselines: the same waits, work counted in calls instead of time
+    for clock, fixed in (("host", "host-fixed"), ("host-spin", "host-fixed-spin")):
+        assert dataclasses.replace(settings[fixed], host_fixed_work=False) == settings[clock]
+        assert settings[fixed].host_fixed_work and not settings[clock].host_fixed_work
     task_settings = [s for name, s in settings.items() if not name.startswith("host")]
     assert all(s.host_work_s is None for s in task_settings)
 
@@ -212,3 +218,26 @@ def test_target_verdicts_apply_the_four_limits() -> None:
                      ((None, None, 0.0, 0), "compute_p99.9_us")):
         verdict = target_verdicts(summary(*bad))
         assert not verdict[key]["met"] and not verdict["all_met"], bad
+
+
+def test_the_fixed_work_baseline_does_a_fixed_number_of_calls(monkeypatch) -> None:
+    """Its work is counted in numpy calls, calibrated to about the asked time back to back:
+    the same count every step, whatever the clock says."""
+    from qpwipe.bench import _FixedWorkController
+    from qpwipe.state import RobotState
+
+    controller = _FixedWorkController(100e-6)
+    assert controller.calls >= 1 and controller.command.safe
+    counted = []
+    original = np.add
+
+    def counting_add(*args, **kwargs):
+        counted.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(np, "add", counting_add)
+    for _ in range(3):
+        controller.step(RobotState())
+    monkeypatch.undo()
+    assert len(counted) == 3 * controller.calls
+    np.testing.assert_array_equal(controller.command.tau_total, 0.0)
