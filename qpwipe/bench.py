@@ -28,7 +28,7 @@ fraction) and the longest run of consecutive misses (the robot stops after 20). 
 * ``host-spin``: the host baseline with ``spin``'s waits (the whole wait spun): the host's
   share when the vCPU never halts;
 * ``host-fixed``, ``host-fixed-spin``: the two host baselines with a fixed amount of work per
-  cycle (a fixed number of numpy calls that take 100 µs back to back) instead of 100 µs on
+  cycle (a fixed number of numpy calls, about 100 µs of them back to back) instead of 100 µs on
   the clock. A clock spin is stretched only when the host takes the vCPU away; real work is
   also stretched when the host slows the vCPU down (noisy neighbours, cold caches), as the
   controller's is. Since 2026-12-16.
