@@ -33,14 +33,14 @@ fraction) and the longest run of consecutive misses (the robot stops after 20). 
   also stretched when the host slows the vCPU down (noisy neighbours, cold caches), as the
   controller's is. Since 2026-12-16.
 
-Every run also records the time the hypervisor gave this VM's vCPUs to other tenants during
-it (``steal_ms``, the ``steal`` column of ``/proc/stat``, summed over the CPUs), and the work
-(read to write) of its first cycle (``first_cycle_work_us``), which the percentiles leave out;
-the loop warms the controller up before it (``LoopConfig.warm_up_steps``). The task runs
-also record the cycles on which the behaviour logged an event, its transitions, with their
-compute and work (``event_cycles``; ``event_compute_max_us``, their maximum after the first
-cycle; :func:`event_cycles`); the hook that counts the events adds about 0.1-0.3 µs to a cycle's
-``hook`` time.
+Every run also records the time the hypervisor gave this VM's vCPUs to other tenants during it
+(``steal_ms``, the ``steal`` column of ``/proc/stat``, summed over the CPUs), and the work
+(read end to the command's submit) of its first cycle (``first_cycle_work_us``), which the
+percentiles leave out; the loop warms the controller up before it
+(``LoopConfig.warm_up_steps``). The task runs also record the cycles on which the behaviour
+logged an event, its transitions, with their compute and work (``event_cycles``;
+``event_compute_max_us``, their maximum after the first cycle; :func:`event_cycles`); the hook
+that counts the events adds about 0.1-0.3 µs to a cycle's ``hook`` time.
 
 With ``--rounds R`` each setting runs ``R`` times for ``seconds / R``, the settings taking
 turns (in a rotating order), so that a change of the shared host's speed hits them alike; the
@@ -419,8 +419,9 @@ def run_settings(
 TARGET_COMPUTE_P999_US = 300.0
 """Issue 5's targets: compute p99.9 [µs] (Franka's budget for the user's computation), ..."""
 TARGET_WORK_MAX_US = 1000.0
-"""... no cycle whose work (read end to write end: the robot's response time) exceeds 1 ms
-[µs], ..."""
+"""... no cycle whose work (read end to the command's submit: the robot's response time; since
+the night of 2026-12-16 without MuJoCo's step, which the loop times apart as ``plant``)
+exceeds 1 ms [µs], ..."""
 TARGET_MISS_FRACTION = 0.001
 """... at most 0.1 % of the cycles missed, ..."""
 TARGET_MISS_RUN = 20

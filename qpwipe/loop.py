@@ -4,9 +4,18 @@ One cycle is::
 
     state = backend.read()            # a robot blocks here until its next state
     controller.step(state)            # overwrites controller.command
-    backend.write(controller.command)
+    backend.submit(controller.command)   # a robot's write; a simulator takes the command
     on_cycle(cycle_index, state, controller.command)   # the user's hook (a logger), timed as "hook"
     should_stop()                     # the user's stop condition
+    backend.advance()                 # a lockstep simulator steps its plant (a robot: nothing)
+
+(For a backend whose ``write`` is not split, see :func:`~qpwipe.backends.base.splits_write`,
+the loop calls ``write`` in place of ``submit`` and nothing in place of ``advance``.) The
+simulator's step is timed apart (``plant``) and is not part of the cycle's *work*, the
+controller's response from the state's arrival to the command's departure that a robot's 1 ms
+budget limits: on a robot the world moves on its own. It still takes the simulator's CPU time
+within the period, so a slow step delays the next tick (a late cycle, a miss past one period).
+With a split ``write`` the hook sees the state the command answers, as it does with a robot.
 
 Pacing follows the backend (see :class:`Pacing`): a robot (``backend.paces_itself``) sets the rate
 through its blocking ``read`` and the loop never sleeps; a lockstep simulator runs either as fast as
@@ -47,7 +56,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qpwipe._validation import nonnegative_float, positive_float
-from qpwipe.backends.base import Backend
+from qpwipe.backends.base import Backend, splits_write
 from qpwipe.controller_api import TorqueController
 from qpwipe.errors import QpwipeValueError
 from qpwipe.realtime import (
@@ -62,8 +71,9 @@ from qpwipe.state import RobotState, TorqueCommand
 logger = logging.getLogger(__name__)
 
 CycleHook = Callable[[int, RobotState, TorqueCommand], None]
-"""``on_cycle(cycle_index, state, command)``, called after each write. It must not keep ``state``
-or ``command`` (both are overwritten next cycle) and should write into preallocated storage."""
+"""``on_cycle(cycle_index, state, command)``, called after each submit and before the simulator's
+step, so ``state`` is the state ``command`` answers. It must not keep ``state`` or ``command``
+(both are overwritten next cycle) and should write into preallocated storage."""
 
 StopCondition = Callable[[], bool]
 """Called once per cycle after the hook; returning True ends the run after that cycle."""
@@ -144,7 +154,7 @@ class LoopConfig:
             False lets a later ``run`` continue the same motion.
         capacity: Cycles kept in the timing arrays when ``run`` is given no ``max_cycles``
             (a ring buffer: the latest ``capacity`` cycles are kept; counts cover all cycles).
-            The arrays take 73 bytes a cycle (with ``max_cycles``, that many cycles).
+            The arrays take 81 bytes a cycle (with ``max_cycles``, that many cycles).
         handle_signals: Install SIGINT/SIGTERM handlers while running (main thread only).
         hygiene: The :class:`~qpwipe.realtime.RealtimeConfig` applied around the run.
         warm_up_steps: Before the first tick, call ``controller.warm_up(state, steps)`` with
@@ -253,12 +263,17 @@ class LoopReport:
     Attributes:
         start_ns: Start of each cycle (before ``read``) since the run's origin (its first tick).
         read_ns, compute_ns, write_ns, hook_ns: Durations of ``backend.read``,
-            ``controller.step``, ``backend.write`` and the ``on_cycle`` hook.
-        total_ns: Cycle start to the end of the stop check (the four above plus loop overhead).
-        work_ns: Read end to write end: what ``budget_ns`` limits (a robot's response time).
+            ``controller.step``, ``backend.submit`` (a robot's write; a simulator's taking of
+            the command) and the ``on_cycle`` hook.
+        plant_ns: Duration of ``backend.advance``: a lockstep simulator's step of its plant
+            (for a backend whose write is not split, a robot's included, only the loop's
+            overhead of timing it; see ``plant_timed``).
+        total_ns: Cycle start to the end of the simulator's step (the five above, the stop
+            check and loop overhead).
+        work_ns: Read end to submit end: what ``budget_ns`` limits (a robot's response time).
         period_ns: Release to release (0 for cycle 0). The release is the read's return for a
             self-paced backend (the state's arrival) and the cycle start otherwise.
-        lateness_ns: Write end minus the cycle's deadline, ``release + budget_ns``, where the
+        lateness_ns: Submit end minus the cycle's deadline, ``release + budget_ns``, where the
             release is the tick for the loop's own schedule and the read's return otherwise
             (so for a robot it is the read-return-to-write time minus the budget). Negative values
             are slack.
@@ -285,6 +300,10 @@ class LoopReport:
         realtime: What the real-time section applied, refused and restored.
         warm_up_ns: Time of the controller's warm-up before the first tick (0: none ran;
             see ``LoopConfig.warm_up_steps``).
+        plant_timed: The backend's write was split
+            (:func:`~qpwipe.backends.base.splits_write`): ``plant_ns`` is its simulator's step,
+            outside the work. False: ``write_ns`` is the whole write and ``plant_ns`` only loop
+            overhead.
     """
 
     start_ns: NDArray[np.int64]
@@ -292,6 +311,7 @@ class LoopReport:
     compute_ns: NDArray[np.int64]
     write_ns: NDArray[np.int64]
     hook_ns: NDArray[np.int64]
+    plant_ns: NDArray[np.int64]
     total_ns: NDArray[np.int64]
     work_ns: NDArray[np.int64]
     period_ns: NDArray[np.int64]
@@ -318,6 +338,7 @@ class LoopReport:
     late_policy: LatePolicy
     realtime: RealtimeStatus
     warm_up_ns: int = 0
+    plant_timed: bool = False
 
     @property
     def recorded(self) -> int:
@@ -328,7 +349,7 @@ class LoopReport:
         """Figures of the run as a JSON-serialisable dict (times in µs, floats or ``None``).
 
         Percentile blocks (``p50``, ``p90``, ``p99``, ``p99.9``, ``mean``, ``max``) for read,
-        compute, write, hook, work, total, period and lateness; ``jitter_us`` (``std`` and
+        compute, write, hook, plant, work, total, period and lateness; ``jitter_us`` (``std`` and
         ``max_abs`` of period minus nominal period); the counts; ``mean_period_us`` (elapsed time
         between the first and the last recorded cycle start divided by the cycles in between).
 
@@ -362,6 +383,7 @@ class LoopReport:
             "compute_us": _stats_us(self.compute_ns[window]),
             "write_us": _stats_us(self.write_ns[window]),
             "hook_us": _stats_us(self.hook_ns[window]),
+            "plant_us": _stats_us(self.plant_ns[window]),
             "work_us": _stats_us(self.work_ns[window]),
             "total_us": _stats_us(self.total_ns[window]),
             "period_us": _stats_us(periods),
@@ -384,11 +406,12 @@ class LoopReport:
             "finished": self.finished,
             "realtime": self.realtime.as_dict(),
             "warm_up_us": self.warm_up_ns * 1e-3,
+            "plant_timed": self.plant_timed,
         }
 
 
-_ARRAY_FIELDS = ("start_ns", "read_ns", "compute_ns", "write_ns", "hook_ns", "total_ns",
-                 "work_ns", "period_ns", "lateness_ns", "missed")
+_ARRAY_FIELDS = ("start_ns", "read_ns", "compute_ns", "write_ns", "hook_ns", "plant_ns",
+                 "total_ns", "work_ns", "period_ns", "lateness_ns", "missed")
 
 
 def merge_reports(reports: list[LoopReport], skip_first: int = 0) -> LoopReport:
@@ -449,6 +472,7 @@ class _Timeline:
         self.compute = np.zeros(size, dtype=np.int64)
         self.write = np.zeros(size, dtype=np.int64)
         self.hook = np.zeros(size, dtype=np.int64)
+        self.plant = np.zeros(size, dtype=np.int64)
         self.total = np.zeros(size, dtype=np.int64)
         self.work = np.zeros(size, dtype=np.int64)
         self.period = np.zeros(size, dtype=np.int64)
@@ -465,8 +489,8 @@ class _Timeline:
 
     def arrays(self) -> tuple[NDArray[Any], ...]:
         return (
-            self.start, self.read, self.compute, self.write, self.hook, self.total, self.work,
-            self.period, self.lateness, self.missed,
+            self.start, self.read, self.compute, self.write, self.hook, self.plant, self.total,
+            self.work, self.period, self.lateness, self.missed,
         )  # fmt: skip
 
     def chronological(self, array: NDArray[Any]) -> NDArray[Any]:
@@ -494,8 +518,9 @@ class _Outcome:
     """What happened at the end of a run, beyond the timeline."""
 
     phase: int = 0
-    """Where the last cycle was: 0 waiting, 1 in read, 2 state unanswered (in step), 3 in write,
-    4 state answered (hook, stop check), 5 in ``backend.finish``."""
+    """Where the last cycle was: 0 waiting, 1 in read, 2 state unanswered (in step), 3 in
+    submit (or a hold's write), 4 state answered (hook, stop check, the simulator's step), 5 in
+    ``backend.finish``."""
     state: RobotState | None = None
     next_tick: int = 0
     hold_cycles: int = 0
@@ -586,7 +611,7 @@ class ControlLoop:
         self._signal_flag[0] = 0
         self._warm_up_ns = 0
         try:
-            # The timing arrays first: faulting in their pages (73 bytes a cycle) after the
+            # The timing arrays first: faulting in their pages (81 bytes a cycle) after the
             # warm-up would evict what it brought into the caches (the first real solve took
             # 80-240 µs instead of 15-25).
             timeline = _Timeline(max_cycles if max_cycles is not None else self.config.capacity)
@@ -715,14 +740,16 @@ class ControlLoop:
         controller = self.controller
         perf = time.perf_counter_ns
         read = self.backend.read
-        write = self.backend.write
+        split = splits_write(self.backend)
+        submit = self.backend.submit if split else self.backend.write
+        advance = self.backend.advance if split else None
         step = controller.step
         hook = self.on_cycle
         flag = self._signal_flag
         # memoryviews write into the numpy buffers by index, faster than numpy's __setitem__
         views = [array.data for array in timeline.arrays()]
-        a_start, a_read, a_compute, a_write, a_hook = views[:5]
-        a_total, a_work, a_period, a_late, a_missed = views[5:]
+        a_start, a_read, a_compute, a_write, a_hook, a_plant = views[:6]
+        a_total, a_work, a_period, a_late, a_missed = views[6:]
         size = timeline.size
         cycle_limit = -1 if max_cycles is None else max_cycles
         scheduled = timing.pacing is Pacing.SCHEDULE
@@ -765,13 +792,16 @@ class ControlLoop:
                 step(state)
                 t2 = perf()
                 phase = 3
-                write(controller.command)
+                submit(controller.command)
                 t3 = perf()
                 phase = 4
                 if hook is not None:
                     hook(i, state, controller.command)
                 t4 = perf()
                 stop_requested = should_stop is not None and should_stop()
+                t5 = perf()
+                if advance is not None:
+                    advance()
                 t_end = perf()
 
                 work = t3 - t1
@@ -816,6 +846,7 @@ class ControlLoop:
                 a_compute[j] = t2 - t1
                 a_write[j] = t3 - t2
                 a_hook[j] = t4 - t3
+                a_plant[j] = t_end - t5
                 a_total[j] = t_end - t0
                 a_work[j] = work
                 a_period[j] = gap
@@ -924,6 +955,7 @@ class ControlLoop:
             compute_ns=timeline.chronological(timeline.compute),
             write_ns=timeline.chronological(timeline.write),
             hook_ns=timeline.chronological(timeline.hook),
+            plant_ns=timeline.chronological(timeline.plant),
             total_ns=timeline.chronological(timeline.total),
             work_ns=timeline.chronological(timeline.work),
             period_ns=timeline.chronological(timeline.period),
@@ -950,6 +982,7 @@ class ControlLoop:
             late_policy=self.config.late_policy,
             realtime=status,
             warm_up_ns=self._warm_up_ns,
+            plant_timed=splits_write(self.backend),
         )
 
 

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from qpwipe.backends.base import Backend, TorqueConvention
+from qpwipe.backends.base import Backend, TorqueConvention, splits_write
+from qpwipe.backends.mujoco import MujocoBackend
 from qpwipe.backends.pinocchio_sim import PinocchioBackend
 from qpwipe.errors import BackendError, QpwipeValueError
 from qpwipe.loop import (
@@ -28,6 +29,7 @@ from qpwipe.loop import (
 )
 from qpwipe.model import RobotModel
 from qpwipe.realtime import CPU_AFFINITY, SCHED_FIFO, RealtimeConfig
+from qpwipe.scene import SceneConfig
 from qpwipe.state import RobotState, TorqueCommand
 
 MS = 1_000_000  # ns
@@ -219,16 +221,93 @@ FREE = LoopConfig(realtime=False)
 def assert_consistent(report: LoopReport) -> None:
     """Every array has one entry per recorded cycle and the parts add up to the total."""
     n = report.recorded
-    for name in ("start_ns", "read_ns", "compute_ns", "write_ns", "hook_ns", "total_ns"):
+    for name in ("start_ns", "read_ns", "compute_ns", "write_ns", "hook_ns", "plant_ns",
+                 "total_ns"):
         assert getattr(report, name).shape == (n,), name
     for name in ("work_ns", "period_ns", "lateness_ns", "missed"):
         assert getattr(report, name).shape == (n,), name
-    parts = report.read_ns + report.compute_ns + report.write_ns + report.hook_ns
+    parts = (report.read_ns + report.compute_ns + report.write_ns + report.hook_ns
+             + report.plant_ns)
     assert np.all(parts <= report.total_ns)
     assert np.all(report.read_ns >= 0) and np.all(report.hook_ns >= 0)
+    assert np.all(report.plant_ns >= 0)
     assert np.all(np.diff(report.start_ns) > 0)
     assert int(report.missed.sum()) <= report.misses
     json.dumps(report.summary(), allow_nan=False)
+
+
+class SplitRecordingSim(PinocchioBackend):
+    """The Pinocchio plant with its write's halves recorded (the loop's split path)."""
+
+    def __init__(self, model: RobotModel) -> None:
+        super().__init__(model, joint_damping=1.0, substeps=1)
+        self.calls: list[str] = []
+
+    def submit(self, command: TorqueCommand) -> None:
+        super().submit(command)
+        self.calls.append("submit")
+
+    def advance(self) -> None:
+        super().advance()
+        self.calls.append("advance")
+
+
+class OnlyWrite(Backend):
+    """A backend that implements only the abstract interface: its write is not split."""
+
+    torque_convention = TorqueConvention.TOTAL
+    paces_itself = False
+
+    def read(self) -> RobotState:
+        return RobotState()
+
+    def write(self, command: TorqueCommand) -> None:
+        pass
+
+    def reset(self, q: NDArray[np.float64] | None = None) -> RobotState:
+        return RobotState()
+
+    def close(self) -> None:
+        pass
+
+
+def test_which_backends_split_their_write(model: RobotModel, sim: RecordingSim) -> None:
+    with MujocoBackend(SceneConfig(robot_meshes=False)) as mujoco_backend:
+        assert splits_write(mujoco_backend)
+    assert splits_write(PinocchioBackend(model))
+    assert splits_write(SplitRecordingSim(model))
+    assert not splits_write(sim)  # overrides write only: its write is what gets called
+    assert not splits_write(OnlyWrite())  # Backend's submit is its write
+
+
+def test_the_loop_times_a_simulators_step_apart(model: RobotModel) -> None:
+    """The split path: submit in the work, then the hook on the state the command answers,
+    then the plant's step, once per cycle; the same motion as write would give."""
+    sim = SplitRecordingSim(model)
+    sim.reset(model.q_home + 0.05)
+    hook_times: list[float] = []
+
+    def on_cycle(index: int, state: RobotState, command: TorqueCommand) -> None:
+        hook_times.append(state.t)
+
+    report = ControlLoop(GravityPD(model), sim, FREE, on_cycle=on_cycle).run(max_cycles=300)
+    assert sim.calls == ["submit", "advance"] * 300 + ["submit", "advance"] * report.hold_cycles
+    # the hook of cycle k sees the state at k ms, the one the command of cycle k answers
+    np.testing.assert_allclose(hook_times, np.arange(300) * 1e-3, atol=1e-12)
+    assert_consistent(report)
+    assert np.array_equal(report.work_ns, report.compute_ns + report.write_ns)
+    assert np.all(report.plant_ns > 0)
+    assert report.plant_timed and report.summary()["plant_timed"] is True
+    assert report.summary()["plant_us"]["max"] > 0.0
+    # the same motion as a hand-written read, step, write loop
+    reference = PinocchioBackend(model, joint_damping=1.0, substeps=1)
+    state = reference.reset(model.q_home + 0.05)
+    controller = GravityPD(model)
+    for _ in range(300):
+        controller.step(state)
+        reference.write(controller.command)
+    np.testing.assert_allclose(sim.read().q, state.q, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(sim.read().dq, state.dq, rtol=0.0, atol=1e-12)
 
 
 def test_timing_records_add_up(model: RobotModel, sim: RecordingSim) -> None:
@@ -250,6 +329,7 @@ def test_timing_records_add_up(model: RobotModel, sim: RecordingSim) -> None:
     assert np.array_equal(report.work_ns, report.compute_ns + report.write_ns)
     assert report.finished and sim.finished == 1
     assert sim.writes == 2000 and sim.last_safe is False
+    assert not report.plant_timed  # RecordingSim overrides write only
     summary = report.summary(skip_first=10)
     for block in ("compute_us", "total_us"):
         assert set(summary[block]) == {"p50", "p90", "p99", "p99.9", "mean", "max"}

@@ -114,6 +114,74 @@ def test_each_write_advances_exactly_one_millisecond(substeps: int, robot: Robot
     assert np.abs(state.q - Q_HOME).max() < 1e-6
 
 
+def test_submit_then_advance_is_write(robot: RobotModel, q_touch: np.ndarray) -> None:
+    """The two halves of write, on two backends fed the same commands in contact (friction,
+    the gate, clipping): the same states to the last bit, and submit alone changes no state."""
+    split, whole = MujocoBackend(), MujocoBackend()
+    states = split.reset(q_touch), whole.reset(q_touch)
+    command = TorqueCommand()
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        q = states[1].q.copy()
+        J = pin.computeFrameJacobian(
+            robot.model, robot.data, q, robot.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
+        )
+        g = robot.gravity(q)
+        push = np.array([4.0 * math.sin(0.02 * k), 3.0, -10.0, 0.0, 0.0, 0.0])
+        tau = g + J.T @ push + rng.normal(0.0, 0.5, 7)
+        if k == 150:
+            tau[0] = 500.0  # clipped
+        command.set_total(tau, g)
+        before = (states[0].t, states[0].q.copy(), states[0].f_ext.copy())
+        split.submit(command)
+        assert states[0].t == before[0]
+        np.testing.assert_array_equal(states[0].q, before[1])
+        np.testing.assert_array_equal(states[0].f_ext, before[2])
+        split.advance()
+        whole.write(command)
+        for name in ("q", "dq", "f_ext", "tau_J"):
+            np.testing.assert_array_equal(getattr(states[0], name), getattr(states[1], name))
+        assert states[0].t == states[1].t and states[0].coverage == states[1].coverage
+    assert split.cycles == whole.cycles == 300
+    assert split.clipped_cycles == whole.clipped_cycles == 1
+    assert states[0].pad_normal_force_n > 5.0  # it was in contact
+
+
+def test_advance_needs_a_submitted_command(backend: MujocoBackend) -> None:
+    state = backend.reset()
+    with pytest.raises(BackendError, match="no command submitted"):
+        backend.advance()
+    command = TorqueCommand()
+    backend.submit(command)
+    backend.advance()
+    assert state.t == pytest.approx(1e-3)
+    with pytest.raises(BackendError, match="no command submitted"):
+        backend.advance()  # one step per command
+    assert state.t == pytest.approx(1e-3) and backend.cycles == 1
+    backend.submit(command)
+    backend.reset()  # a reset drops the pending command
+    with pytest.raises(BackendError, match="no command submitted"):
+        backend.advance()
+
+
+def test_a_second_submit_replaces_the_first_and_a_bad_one_changes_nothing(
+    backend: MujocoBackend,
+) -> None:
+    backend.reset()
+    first, second, bad = TorqueCommand(), TorqueCommand(), TorqueCommand()
+    first.tau_total[:] = 1.0
+    second.tau_total[:] = [2.0, 3.0, 0.0, 0.0, 1.0, 1.0, 0.5]
+    bad.tau_total[:] = second.tau_total
+    bad.tau_total[2] = float("nan")
+    backend.submit(first)
+    backend.submit(second)
+    with pytest.raises(QpwipeValueError, match="tau_total"):
+        backend.submit(bad)
+    np.testing.assert_array_equal(backend.data.ctrl, second.tau_total)
+    backend.advance()
+    assert backend.cycles == 1
+
+
 def test_torque_is_clipped_to_the_limits_and_counted(backend: MujocoBackend) -> None:
     state = backend.reset()
     command = TorqueCommand()
@@ -513,3 +581,7 @@ def test_close_is_idempotent() -> None:
         backend.read()
     with pytest.raises(BackendError):
         backend.write(TorqueCommand())
+    with pytest.raises(BackendError, match="closed"):
+        backend.submit(TorqueCommand())
+    with pytest.raises(BackendError, match="closed"):
+        backend.advance()

@@ -12,6 +12,7 @@ from qpwipe.backends.mujoco import MujocoBackend
 from qpwipe.cli import main as cli_main
 from qpwipe.errors import ConfigError
 from qpwipe.limits import PANDA_LIMITS
+from qpwipe.model import RobotModel
 from qpwipe.scenario import load_scenario, scenario_from_dict, scenario_to_toml
 from qpwipe.wipe import TARGETS, check_targets, format_summary, run_wipe
 from qpwipe.wiping import Phase
@@ -52,6 +53,20 @@ def test_phases_in_order_and_limits_on_every_logged_cycle(short_run) -> None:
     assert np.all(np.abs(steps) <= L.dtau_max * 1e-3 + 1e-9)
     assert np.allclose(np.diff(log["t"]), 1e-3)
     assert log["coverage"][-1] == pytest.approx(result.metrics["coverage"])
+
+
+def test_each_log_row_holds_the_state_its_command_answers(short_run) -> None:
+    """The loop logs before the simulator's step: row k's time, joints and tool position are
+    those the controller computed row k's torque from (the tool position re-computed here with
+    Pinocchio's kinematics from the logged joints), as with a robot."""
+    _, out = short_run
+    log = np.load(out / "log.npz")
+    np.testing.assert_allclose(log["t"], np.arange(len(log["t"])) * 1e-3, atol=1e-9)
+    robot = RobotModel()
+    rows = np.linspace(0, len(log["t"]) - 1, 400).astype(int)
+    for k in rows:
+        position = robot.tool_pose(log["q"][k]).translation
+        np.testing.assert_allclose(position, log["p_act"][k], rtol=0.0, atol=1e-12)
 
 
 def test_outputs_are_written_and_readable(short_run) -> None:

@@ -10,6 +10,14 @@ distinguish backends, and both are attributes the loop and the user can read:
   their convention names, so the choice is made once, here, and cannot be forgotten by a user.
 * :attr:`Backend.paces_itself`: a robot paces time (``read`` blocks until its next state, every
   1 ms); a lockstep simulator advances one period of simulated time per ``write``.
+
+A lockstep simulator's ``write`` is two things: taking the command (what a robot's ``write`` is,
+the end of the controller's response) and stepping its plant (what the real world does on its
+own time). :meth:`Backend.submit` and :meth:`Backend.advance` are the two halves, so that
+:class:`~qpwipe.loop.ControlLoop` times the controller's response without the simulator's
+physics. A robot's ``submit`` is its ``write`` and its ``advance`` does nothing; ``write`` is
+``submit`` then ``advance`` for every backend. A subclass that overrides only ``write`` (a
+recording wrapper, say) keeps its ``write``: :func:`splits_write` tells the loop which to call.
 """
 
 from __future__ import annotations
@@ -63,6 +71,18 @@ class Backend(abc.ABC):
     def write(self, command: TorqueCommand) -> None:
         """Send one torque command; a lockstep simulator advances ``period_s`` of time here."""
 
+    def submit(self, command: TorqueCommand) -> None:
+        """Take ``command`` without advancing a lockstep simulator's time (see the module
+        docstring); :meth:`advance` then steps the plant with it. This default, for a robot or
+        any backend that does not split its ``write``, is :meth:`write` itself."""
+        self.write(command)
+
+    def advance(self) -> None:  # noqa: B027 - optional hook, a no-op unless submit is split
+        """Step a lockstep simulator's plant ``period_s`` with the command :meth:`submit` took.
+
+        A backend that splits its ``write`` raises :class:`~qpwipe.errors.BackendError` when no
+        command was submitted since the last step; this default does nothing."""
+
     @abc.abstractmethod
     def reset(self, q: NDArray[np.float64] | None = None) -> RobotState:
         """Put the arm at rest at ``q`` [rad] (or the backend's default) and return the state."""
@@ -91,3 +111,18 @@ class Backend(abc.ABC):
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def splits_write(backend: Backend) -> bool:
+    """True when ``backend``'s :meth:`~Backend.submit` and :meth:`~Backend.advance` are the two
+    halves of its ``write``: both are its own (not :class:`Backend`'s defaults) and defined by
+    the class that defines its ``write`` or by a subclass of it. A subclass that overrides only
+    ``write`` is not split, so its ``write`` is what gets called."""
+    mro = type(backend).__mro__
+
+    def owner(name: str) -> int:
+        return next(i for i, cls in enumerate(mro) if name in vars(cls))
+
+    base = mro.index(Backend)
+    write, submit, advance = owner("write"), owner("submit"), owner("advance")
+    return submit < base and advance < base and submit <= write and advance <= write

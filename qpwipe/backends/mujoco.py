@@ -131,12 +131,13 @@ class MujocoBackend(Backend):
 
     Attributes:
         model: The compiled ``mujoco.MjModel``.
-        data: Its ``mujoco.MjData`` (read it, but step only through :meth:`write`).
+        data: Its ``mujoco.MjData`` (read it, but step only through :meth:`write` or
+            :meth:`advance`).
         info: The scene's :class:`~qpwipe.scene.SceneInfo` (ids, geometry, damping, armature).
         ink: The :class:`~qpwipe.scene.InkGrid` of the board.
         clipped_cycles: Number of cycles since the last reset whose command was clipped to the
             torque limits.
-        cycles: Number of cycles (writes) since the last reset.
+        cycles: Number of cycles (steps: :meth:`write` or :meth:`advance`) since the last reset.
     """
 
     torque_convention = TorqueConvention.TOTAL
@@ -235,6 +236,8 @@ class MujocoBackend(Backend):
         self._state = SimRobotState(tau_J=self._tau_J, perturbed=info.perturbed)
         self.clipped_cycles = 0
         self.cycles = 0
+        self._pending = False  # a submitted command waits for advance()
+        self._pending_clipped = False
         self.reset(q0)
 
     # ------------------------------------------------------------------ Backend interface
@@ -250,11 +253,24 @@ class MujocoBackend(Backend):
         return self._state
 
     def write(self, command: TorqueCommand) -> None:
-        """Apply ``command.tau_total`` [N m] (clipped to +-tau_max) and advance 1 ms.
+        """Apply ``command.tau_total`` [N m] (clipped to +-tau_max) and advance 1 ms: the same as
+        :meth:`submit` then :meth:`advance`.
 
         Raises:
             QpwipeValueError: the torque is not 7 finite numbers.
             BackendError: the backend is closed, or the simulation diverged.
+        """
+        self.submit(command)
+        self.advance()
+
+    def submit(self, command: TorqueCommand) -> None:
+        """Take ``command.tau_total`` [N m] (clipped to +-tau_max) as the actuators' torque for
+        the next :meth:`advance`, without advancing time: the state stays the one the command
+        answers. A second ``submit`` before ``advance`` replaces the first.
+
+        Raises:
+            QpwipeValueError: the torque is not 7 finite numbers (nothing is changed then).
+            BackendError: the backend is closed.
         """
         if self._closed:
             raise BackendError("MujocoBackend is closed")
@@ -282,8 +298,29 @@ class MujocoBackend(Backend):
                     raise QpwipeValueError(
                         f"TorqueCommand.tau_total must be finite, got {tau.tolist()}"
                     )
-            self.clipped_cycles += 1
         self._ctrl[:] = values
+        self._pending = True
+        self._pending_clipped = clipped
+
+    def advance(self) -> None:
+        """Step the simulation 1 ms with the torque :meth:`submit` took (the external wrench,
+        the contact gate and the pad's friction included) and update the state.
+
+        Raises:
+            BackendError: the backend is closed, no command was submitted since the last step,
+                or the simulation diverged.
+        """
+        if self._closed:
+            raise BackendError("MujocoBackend is closed")
+        if not self._pending:
+            raise BackendError(
+                "MujocoBackend.advance: no command submitted since the last step "
+                "(call submit(command) first, or write(command) for both)"
+            )
+        self._pending = False
+        clipped = self._pending_clipped
+        if clipped:
+            self.clipped_cycles += 1
         if self._ext_active:
             self._update_xfrc()
         if self._gate_contact:
@@ -328,6 +365,8 @@ class MujocoBackend(Backend):
         self._filter_primed = False
         self.clipped_cycles = 0
         self.cycles = 0
+        self._pending = False
+        self._pending_clipped = False
         self._update_state(False, wipe=False)
         if self._gate_contact:
             self._gate()

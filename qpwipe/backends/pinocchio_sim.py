@@ -6,6 +6,7 @@ environment applies to the tool, which is how tests build a spring wall.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -14,6 +15,7 @@ from numpy.typing import NDArray
 
 from qpwipe._validation import finite_vector, positive_float
 from qpwipe.backends.base import Backend, TorqueConvention
+from qpwipe.errors import BackendError, QpwipeValueError
 from qpwipe.model import RobotModel
 from qpwipe.state import RobotState, TorqueCommand
 
@@ -66,6 +68,8 @@ class PinocchioBackend(Backend):
         self._tau_applied = np.zeros(7)
         self._state = RobotState(tau_J=self._tau_applied)
         self._wrench_env = np.zeros(6)
+        self._tau_next = np.zeros(7)  # the submitted torque [N m], applied by advance()
+        self._pending = False
         self.reset()
 
     def _environment_wrench(self) -> NDArray[np.float64]:
@@ -87,8 +91,37 @@ class PinocchioBackend(Backend):
         return self._state
 
     def write(self, command: TorqueCommand) -> None:
-        """Apply ``command.tau_total`` [N m] for one period."""
+        """Apply ``command.tau_total`` [N m] for one period: :meth:`submit`, :meth:`advance`."""
+        self.submit(command)
+        self.advance()
+
+    def submit(self, command: TorqueCommand) -> None:
+        """Take ``command.tau_total`` [N m] for the next :meth:`advance`, without advancing time.
+
+        Raises:
+            QpwipeValueError: the torque is not 7 finite numbers (nothing is changed then).
+        """
         tau = command.tau_total
+        if tau.shape != (7,) or not math.isfinite(float(tau.sum())):
+            raise QpwipeValueError(
+                f"TorqueCommand.tau_total must be 7 finite numbers, got {tau.tolist()}"
+            )
+        np.copyto(self._tau_next, tau)
+        self._pending = True
+
+    def advance(self) -> None:
+        """Integrate one period with the torque :meth:`submit` took.
+
+        Raises:
+            BackendError: no command was submitted since the last step.
+        """
+        if not self._pending:
+            raise BackendError(
+                "PinocchioBackend.advance: no command submitted since the last step "
+                "(call submit(command) first, or write(command) for both)"
+            )
+        self._pending = False
+        tau = self._tau_next
         h = self.period_s / self._substeps
         s = self._state
         for _ in range(self._substeps):
@@ -108,6 +141,7 @@ class PinocchioBackend(Backend):
         np.copyto(self._state.q, q0)
         self._state.dq[:] = 0.0
         self._state.t = 0.0
+        self._pending = False
         return self.read()
 
     def close(self) -> None:

@@ -23,6 +23,11 @@ def print_summary(name: str, s: dict[str, Any]) -> None:
     print(f"  period us   {_fmt(s['period_us'], ('p50', 'p99', 'max'))}  jitter std "
           f"{s['jitter_us']['std']:.1f} max {s['jitter_us']['max_abs']:.1f}")
     print(f"  compute us  {_fmt(s['compute_us'], ('p50', 'p90', 'p99', 'p99.9', 'max'))}")
+    print(f"  work us     {_fmt(s['work_us'], ('p50', 'p99', 'p99.9', 'max'))}  (read end to "
+          f"command sent)")
+    if s.get("plant_timed"):
+        print(f"  plant us    {_fmt(s['plant_us'], ('p50', 'p99', 'p99.9', 'max'))}  (the "
+              f"simulator's step, after the command)")
     print(f"  total us    {_fmt(s['total_us'], ('p50', 'p99', 'p99.9', 'max'))}")
     print(f"  misses {s['misses']} ({100 * s['miss_fraction']:.3f} %), longest run "
           f"{s['longest_miss_run']}, late {s['late_cycles']}, solver failures "
