@@ -13,7 +13,8 @@ few nanoseconds of arithmetic on 7-vectors. The functions here do the same arith
   compute it;
 * :func:`finish`: the torque, the command and the diagnostics after a solve;
 * :func:`check_state`, :func:`limit_breach`, :func:`copy_finite`: the per-cycle checks;
-* :func:`trapezoid_path_into`, :func:`copy_reference`: the seed's references.
+* :func:`trapezoid_path_into`, :func:`copy_reference`, :func:`hold_reference`: the seed's
+  references.
 
 The Python classes stay the reference: ``Controller.build_problem_generic`` assembles the same
 QP through them, and the tests check that both agree to rounding on every cycle of a run.
@@ -794,6 +795,29 @@ def copy_reference(
         acc_ref[3 + i] = dw[i]
         for j in range(3):
             R_ref[i, j] = R[i, j]
+
+
+@_compiled(types.void(_R1, _R2, _F1, _F1, _F1, _F2, _F1, _F1))
+def hold_reference(
+    point: np.ndarray, R: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray,
+    R_out: np.ndarray, w: np.ndarray, dw: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """A pose reference at rest: ``p = point`` [m], ``R_out = R``, and ``v``, ``a``, ``w``,
+    ``dw`` zero (base frame); one call where six numpy calls cost 3-20 µs each when their
+    code has not run for seconds."""
+    if (point.shape[0] != 3 or p.shape[0] != 3 or v.shape[0] != 3 or a.shape[0] != 3
+            or w.shape[0] != 3 or dw.shape[0] != 3 or R.shape[0] != 3 or R.shape[1] != 3
+            or R_out.shape[0] != 3 or R_out.shape[1] != 3):
+        raise ValueError("hold_reference needs point, p, v, a, w, dw of shape (3,) and R, "
+                         "R_out of shape (3, 3)")
+    for i in range(3):
+        p[i] = point[i]
+        v[i] = 0.0
+        a[i] = 0.0
+        w[i] = 0.0
+        dw[i] = 0.0
+        for j in range(3):
+            R_out[i, j] = R[i, j]
 
 
 @_compiled(_B(_R1, _F1))

@@ -695,12 +695,8 @@ class WipingBehaviour:
         return value
 
     def _hold(self, point: NDArray[np.float64], R: NDArray[np.float64]) -> None:
-        np.copyto(self._p, point)
-        self._v[:] = 0.0
-        self._a[:] = 0.0
-        np.copyto(self._R, R)
-        self._w[:] = 0.0
-        self._dw[:] = 0.0
+        """The reference at rest at ``point`` [m] with orientation ``R`` (base frame)."""
+        _kernels.hold_reference(point, R, self._p, self._v, self._a, self._R, self._w, self._dw)
 
     def _wipe(self, t: float) -> None:
         """One WIPE cycle at time ``t`` [s]: the force ramp, the path reference, the

@@ -85,6 +85,23 @@ def test_rotation_slerp_matches_pinocchio_over_all_angles() -> None:
         _kernels.rotation_slerp_into(np.eye(3), np.zeros(4), 0.5, out)
 
 
+def test_hold_reference_sets_a_pose_at_rest() -> None:
+    rng = np.random.default_rng(5)
+    point = rng.normal(size=3)
+    R = pin.exp3(rng.normal(size=3))
+    p, v, a, w, dw = (rng.normal(size=3) for _ in range(5))
+    R_out = rng.normal(size=(3, 3))
+    _kernels.hold_reference(point, R, p, v, a, R_out, w, dw)
+    np.testing.assert_array_equal(p, point)
+    np.testing.assert_array_equal(R_out, R)
+    for rate in (v, a, w, dw):
+        np.testing.assert_array_equal(rate, np.zeros(3))
+    with pytest.raises(ValueError, match="shape"):
+        _kernels.hold_reference(np.zeros(4), R, p, v, a, R_out, w, dw)
+    with pytest.raises(ValueError, match="shape"):
+        _kernels.hold_reference(point, np.eye(4), p, v, a, R_out, w, dw)
+
+
 def test_scatter_writes_the_given_slots_only() -> None:
     buffer = np.arange(10.0)
     _kernels.scatter(buffer, np.array([7, 2, 9]), np.array([-1.0, -2.0, -3.0]))
