@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -76,7 +77,14 @@ from qpwipe.backends.base import Backend, TorqueConvention
 from qpwipe.backends.mujoco import MujocoBackend
 from qpwipe.controller import Controller
 from qpwipe.errors import QpwipeValueError
-from qpwipe.loop import ControlLoop, LoopConfig, LoopReport, merge_reports, wait_settings
+from qpwipe.loop import (
+    ControlLoop,
+    LoopConfig,
+    LoopReport,
+    StopReason,
+    merge_reports,
+    wait_settings,
+)
 from qpwipe.model import RobotModel
 from qpwipe.realtime import RealtimeConfig
 from qpwipe.scenario import Scenario
@@ -363,7 +371,11 @@ def run_settings(
 ) -> tuple[dict[str, dict[str, Any]], list[RobotState]]:
     """Each named setting for ``seconds`` [s] in all, in ``rounds`` turns; the first
     ``skip_first`` cycles of every run are left out of the percentiles. Returns the summaries
-    by name and the states recorded for :func:`throughput`."""
+    by name and the states recorded for :func:`throughput`.
+
+    A run stopped by SIGINT or SIGTERM (the loop's clean stop) ends the benchmark: no further
+    run starts, and the summaries cover the settings that ran, the interrupted run included
+    (its summary's ``stop_reason`` is ``"signal"``, see :func:`interrupting_signal`)."""
     settings = loop_settings()
     unknown = [name for name in names if name not in settings]
     if unknown:
@@ -377,18 +389,23 @@ def run_settings(
     gauges: dict[str, list[float]] = {name: [] for name in names}
     steals: dict[str, list[float | None]] = {name: [] for name in names}
     states: list[RobotState] = []
-    for r in range(rounds):
-        for name in names[r % len(names):] + names[:r % len(names)]:
-            gauges[name].append(_numpy_call_ns(repeat=3))
-            steal_before = cpu_steal_ms()
-            run = run_sim(seconds / rounds, settings[name], 0 if states else record_states)
-            steal_after = cpu_steal_ms()
-            steals[name].append(None if steal_before is None or steal_after is None
-                                else steal_after - steal_before)
-            states = states or run.states
-            runs[name].append(run)
+    order = [name for r in range(rounds)
+             for name in names[r % len(names):] + names[:r % len(names)]]
+    for name in order:
+        gauges[name].append(_numpy_call_ns(repeat=3))
+        steal_before = cpu_steal_ms()
+        run = run_sim(seconds / rounds, settings[name], 0 if states else record_states)
+        steal_after = cpu_steal_ms()
+        steals[name].append(None if steal_before is None or steal_after is None
+                            else steal_after - steal_before)
+        states = states or run.states
+        runs[name].append(run)
+        if run.report.stop_reason is StopReason.SIGNAL:
+            break
     summaries: dict[str, dict[str, Any]] = {}
     for name in names:
+        if not runs[name]:
+            continue
         merged = merge_reports([run.report for run in runs[name]], skip_first=skip_first)
         summary = merged.summary()
         summary["rounds"] = rounds
@@ -414,6 +431,15 @@ def run_settings(
         summary["targets"] = target_verdicts(summary)
         summaries[name] = summary
     return summaries, states
+
+
+def interrupting_signal(summaries: dict[str, dict[str, Any]]) -> int | None:
+    """The signal that stopped one of the runs summarised in ``summaries`` (SIGINT 2,
+    SIGTERM 15), or None when every run ended by its duration."""
+    for summary in summaries.values():
+        if summary.get("stop_reason") == StopReason.SIGNAL.value:
+            return int(summary.get("stop_signal") or signal.SIGINT)
+    return None
 
 
 TARGET_COMPUTE_P999_US = 300.0

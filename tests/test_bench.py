@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import signal
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -91,6 +93,31 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
     assert results["machine"]["numpy_add7_ns"] > 0.0
     printed = capsys.readouterr().out
     assert "[default]" in printed and "[throughput]" in printed and "[targets]" in printed
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_ends_the_whole_benchmark(tmp_path: Path, capsys, signum: int) -> None:
+    """Ctrl-C (or SIGTERM) stops the run under way cleanly and starts no other: the figures
+    of what ran are printed and written, marked, and the exit status says so."""
+    out = tmp_path / "loop.json"
+    timer = threading.Timer(1.5, os.kill, args=(os.getpid(), signum))
+    timer.daemon = True
+    timer.start()
+    try:
+        status = main(["--seconds", "4", "--rounds", "2", "--configs", "host", "host-spin",
+                       "--json", str(out)])
+    finally:
+        timer.cancel()
+    assert status == 128 + signum
+    results = json.loads(out.read_text())
+    assert results["interrupted_by_signal"] == signum
+    assert set(results["runs"]) == {"host"}  # host-spin never started
+    host = results["runs"]["host"]
+    assert host["stop_reason"] == "signal" and host["stop_signal"] == signum
+    assert 200 < host["cycles"] < 2000  # stopped within its first 2 s round
+    assert "throughput" not in results
+    printed = capsys.readouterr().out
+    assert f"interrupted by signal {signum}" in printed and "[host-spin]" not in printed
 
 
 def test_unknown_settings_and_too_short_rounds_are_rejected(capsys) -> None:

@@ -6,7 +6,13 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from qpwipe.bench import loop_settings, machine_info, run_settings, throughput
+from qpwipe.bench import (
+    interrupting_signal,
+    loop_settings,
+    machine_info,
+    run_settings,
+    throughput,
+)
 from qpwipe.errors import QpwipeValueError
 from qpwipe.wipe import write_json
 
@@ -101,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.seconds <= 0:
         parser.error("--seconds must be > 0")
+    interrupted: int | None = None
     if args.backend == "franka":
         from qpwipe.franka_bench import run_franka_benchmark
 
@@ -116,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
             run = run_franka_benchmark(args.seconds, setting.hygiene, setting.sleep_chunk_s)
             results["runs"][name] = run
             print_franka(f"franka via stub, {name}", run)
+            interrupted = interrupting_signal({name: run["loop"]})
+            if interrupted is not None:
+                break
     else:
         names = args.configs or list(loop_settings())
         print(f"running {', '.join(names)}: {args.seconds:g} s each in {args.rounds} "
@@ -129,15 +139,20 @@ def main(argv: list[str] | None = None) -> int:
         for name, summary in runs.items():
             print_summary(name, summary)
         print_targets(runs)
-        if states:
+        interrupted = interrupting_signal(runs)
+        if states and interrupted is None:
             tp = throughput(states, args.throughput_seconds)
             results["throughput"] = tp
             print(f"[throughput] Controller.step alone: {tp['steps_per_s']:.0f} steps/s "
                   f"({tp['mean_step_us']:.1f} us each) on one core")
+    results["interrupted_by_signal"] = interrupted
+    if interrupted is not None:
+        print(f"interrupted by signal {interrupted}: the run it stopped ended cleanly and no "
+              f"other started; the figures above cover what ran")
     if args.json is not None:
         write_json(args.json, results)  # atomic: a crash leaves no half-written file
         print(f"wrote {args.json}")
-    return 0
+    return 0 if interrupted is None else 128 + interrupted
 
 
 if __name__ == "__main__":
