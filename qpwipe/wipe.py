@@ -404,7 +404,8 @@ def run_wipe(
             metrics["events"] = [(round(t, 4), e) for t, e in behaviour.events[:200]]
             if report is not None:
                 s = report.summary(skip_first=100)
-                metrics["loop"] = {k: s[k] for k in ("compute_us", "period_us", "misses",
+                metrics["loop"] = {k: s[k] for k in ("compute_us", "work_us", "plant_us",
+                                                     "plant_timed", "period_us", "misses",
                                                      "miss_fraction", "longest_miss_run",
                                                      "realtime")
                                    if k in s}

@@ -197,5 +197,8 @@ def test_the_wait_mode_reaches_the_loop(mode, tmp_path, monkeypatch, capsys) -> 
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert metrics["wait"] == mode and metrics["realtime"] is True
     assert metrics["loop"]["compute_us"]["p50"] > 0.0
+    # MuJoCo's step is timed apart from the cycle's work
+    assert metrics["loop"]["plant_timed"] is True and metrics["loop"]["plant_us"]["p50"] > 0.0
+    assert metrics["loop"]["work_us"]["p50"] >= metrics["loop"]["compute_us"]["p50"]
     assert wait_settings("pieces") == (LoopConfig().sleep_chunk_s, LoopConfig().spin_margin_s)
     assert wait_settings("spin")[1] == 1e-3 and wait_settings("one-sleep")[0] is None
