@@ -10,6 +10,8 @@ from __future__ import annotations
 import faulthandler
 import gc
 import importlib.util
+import os
+import signal
 import sys
 import time
 from collections.abc import Iterator
@@ -270,6 +272,23 @@ def test_close_finishes_a_running_motion(
     stats = stub_proc.stats()
     assert stats["motions_finished"] == before["motions_finished"] + 1
     assert stats["motions_aborted"] == before["motions_aborted"]
+
+
+def test_the_stub_child_outlives_a_sigint() -> None:
+    """A Ctrl-C in the terminal goes to the whole process group: the stub child ignores it
+    and keeps serving, so the client can stop its motion; SIGTERM (stop) still ends it."""
+    with StubProcess(StubConfig(plant="pinocchio")) as other:
+        assert other.running
+        os.kill(other.pid, signal.SIGINT)
+        time.sleep(0.5)
+        assert other.running  # still serving
+        assert other.stats()
+        franka = FrankaBackend(other.host, model=RobotModel())  # and still answering a client
+        try:
+            assert franka.read().q.shape == (7,)
+        finally:
+            franka.close()
+    assert not other.running and other.returncode == 0  # SIGTERM: a clean stop
 
 
 def test_connection_failure_is_a_backend_error() -> None:

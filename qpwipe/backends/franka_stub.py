@@ -1784,7 +1784,10 @@ class StubProcess:
         startup_timeout: Seconds to wait for the READY line.
         log_path: File receiving the child's stderr (a temporary file when None).
 
-    Use as a context manager; :meth:`stats` asks the child for its counters (SIGUSR1).
+    Use as a context manager; :meth:`stats` asks the child for its counters (SIGUSR1). The
+    child ignores SIGINT (``qpwipe stub --ignore-sigint``): a Ctrl-C in the terminal, sent to
+    the whole process group, reaches the client, which stops its motion against a stub that
+    is still serving; :meth:`stop` then ends the child with SIGTERM.
     """
 
     def __init__(
@@ -1807,6 +1810,11 @@ class StubProcess:
         self._reader: _LineReader | None = None
         self.final_stats: dict[str, Any] | None = None
         self.returncode: int | None = None
+
+    @property
+    def running(self) -> bool:
+        """True while the child process is alive."""
+        return self._proc is not None and self._proc.poll() is None
 
     @property
     def pid(self) -> int:
@@ -1833,6 +1841,7 @@ class StubProcess:
                         str(self.port),
                         "--config",
                         str(config_path),
+                        "--ignore-sigint",
                     ],
                     stdout=subprocess.PIPE,
                     stderr=log,

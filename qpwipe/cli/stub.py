@@ -49,11 +49,17 @@ def _build_parser() -> argparse.ArgumentParser:
         "--plant", choices=("mujoco", "pinocchio"), default=None, help="override config.plant"
     )
     parser.add_argument("--log-level", default=None, help="override config.log_level")
+    parser.add_argument(
+        "--ignore-sigint", action="store_true",
+        help="keep serving on SIGINT, stop on SIGTERM only: for a stub run as a child process "
+             "(StubProcess), so that a Ctrl-C in the terminal reaches the client, which stops "
+             "its motion with the stub still there, and the parent then stops the stub",
+    )
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command line entry: serve until SIGINT/SIGTERM.
+    """Command line entry: serve until SIGINT/SIGTERM (SIGTERM only with ``--ignore-sigint``).
 
     Prints ``READY {json}`` (the TCP and UDP addresses) on stdout once serving, one
     ``STATS {json}`` line on each SIGUSR1 and a last one on exit. Logs go to stderr.
@@ -97,7 +103,10 @@ def main(argv: list[str] | None = None) -> int:
             print(_stats_line(stub_box[0]), flush=True)
 
     previous: dict[int, Any] = {}
-    wanted = [(signal.SIGINT, on_stop), (signal.SIGTERM, on_stop)]
+    wanted: list[tuple[int, Any]] = [
+        (signal.SIGINT, signal.SIG_IGN if args.ignore_sigint else on_stop),
+        (signal.SIGTERM, on_stop),
+    ]
     if hasattr(signal, "SIGUSR1"):
         wanted.append((signal.SIGUSR1, on_stats))
     for signum, handler in wanted:
