@@ -66,6 +66,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -367,7 +368,7 @@ def _run_host(seconds: float, setting: Setting, work_s: float) -> SimRun:
 
 def run_settings(
     seconds: float, names: list[str], rounds: int = 1, skip_first: int = 200,
-    record_states: int = 2000,
+    record_states: int = 2000, signals: BenchmarkSignals | None = None,
 ) -> tuple[dict[str, dict[str, Any]], list[RobotState]]:
     """Each named setting for ``seconds`` [s] in all, in ``rounds`` turns; the first
     ``skip_first`` cycles of every run are left out of the percentiles. Returns the summaries
@@ -375,7 +376,9 @@ def run_settings(
 
     A run stopped by SIGINT or SIGTERM (the loop's clean stop) ends the benchmark: no further
     run starts, and the summaries cover the settings that ran, the interrupted run included
-    (its summary's ``stop_reason`` is ``"signal"``, see :func:`interrupting_signal`)."""
+    (its summary's ``stop_reason`` is ``"signal"``; ``rounds_run`` and ``interrupted`` say
+    what ran). With ``signals`` (:class:`BenchmarkSignals`), a signal received between runs
+    does the same, and a loop run's signal is recorded there."""
     settings = loop_settings()
     unknown = [name for name in names if name not in settings]
     if unknown:
@@ -391,16 +394,24 @@ def run_settings(
     states: list[RobotState] = []
     order = [name for r in range(rounds)
              for name in names[r % len(names):] + names[:r % len(names)]]
+    stopped = False
     for name in order:
-        gauges[name].append(_numpy_call_ns(repeat=3))
+        gauge = _numpy_call_ns(repeat=3)
         steal_before = cpu_steal_ms()
+        if signals is not None and signals.signum is not None:
+            stopped = True
+            break
+        gauges[name].append(gauge)
         run = run_sim(seconds / rounds, settings[name], 0 if states else record_states)
         steal_after = cpu_steal_ms()
         steals[name].append(None if steal_before is None or steal_after is None
                             else steal_after - steal_before)
         states = states or run.states
         runs[name].append(run)
+        if signals is not None:
+            signals.note(run.report.stop_signal)
         if run.report.stop_reason is StopReason.SIGNAL:
+            stopped = True
             break
     summaries: dict[str, dict[str, Any]] = {}
     for name in names:
@@ -409,6 +420,8 @@ def run_settings(
         merged = merge_reports([run.report for run in runs[name]], skip_first=skip_first)
         summary = merged.summary()
         summary["rounds"] = rounds
+        summary["rounds_run"] = len(runs[name])
+        summary["interrupted"] = stopped
         summary["sleep_chunk_s"] = settings[name].sleep_chunk_s
         summary["spin_margin_s"] = settings[name].spin_margin_s
         summary["phases_at_end"] = [run.phase_at_end for run in runs[name]]
@@ -434,12 +447,52 @@ def run_settings(
 
 
 def interrupting_signal(summaries: dict[str, dict[str, Any]]) -> int | None:
-    """The signal that stopped one of the runs summarised in ``summaries`` (SIGINT 2,
-    SIGTERM 15), or None when every run ended by its duration."""
+    """The signal (SIGINT 2, SIGTERM 15) received during one of the loop runs summarised in
+    ``summaries`` (:meth:`LoopReport.summary`), or None when none received one."""
     for summary in summaries.values():
+        if summary.get("stop_signal"):
+            return int(summary["stop_signal"])
         if summary.get("stop_reason") == StopReason.SIGNAL.value:
-            return int(summary.get("stop_signal") or signal.SIGINT)
+            return int(signal.SIGINT)
     return None
+
+
+class BenchmarkSignals:
+    """SIGINT and SIGTERM recorded, not raised, for the whole benchmark (a context manager).
+
+    While a loop runs, the loop's own handlers take the signal and stop that run cleanly;
+    between runs (building a scene, the warm-up, the gauges, printing) these handlers record
+    it, so no run starts after it and the figures of what ran are still printed and written.
+    A signal taken while a run sets up (its scene and controller, 0.1-0.5 s, before its loop's
+    handlers are in place) ends the benchmark after that run. In a thread other than the main
+    one nothing is installed.
+
+    Attributes:
+        signum: The first signal received (or handed over by :meth:`note`), None before.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def note(self, signum: int | None) -> None:
+        """Record ``signum`` (a loop run's ``stop_signal``) unless one is recorded already."""
+        if signum and self.signum is None:
+            self.signum = int(signum)
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.note(signum)
+
+    def __enter__(self) -> BenchmarkSignals:
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._on_signal)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()
 
 
 TARGET_COMPUTE_P999_US = 300.0

@@ -6,12 +6,12 @@ import dataclasses
 import json
 import os
 import signal
-import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from qpwipe import bench
 from qpwipe.bench import loop_settings
 from qpwipe.cli.bench import main
 from qpwipe.errors import QpwipeValueError
@@ -95,29 +95,78 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
     assert "[default]" in printed and "[throughput]" in printed and "[targets]" in printed
 
 
+def _signal_on_call(monkeypatch, owner: object, name: str, call: int, signum: int) -> None:
+    """Make ``owner.name`` send ``signum`` to this process on its ``call``-th call (in the main
+    thread, so the signal lands exactly there)."""
+    original = getattr(owner, name)
+    calls = [0]
+
+    def wrapped(*args, **kwargs):
+        calls[0] += 1
+        if calls[0] == call:
+            os.kill(os.getpid(), signum)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(owner, name, wrapped)
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_ends_the_whole_benchmark(tmp_path: Path, capsys, signum: int) -> None:
+def test_a_signal_during_a_run_ends_the_whole_benchmark(
+    tmp_path: Path, capsys, monkeypatch, signum: int,
+) -> None:
     """Ctrl-C (or SIGTERM) stops the run under way cleanly and starts no other: the figures
     of what ran are printed and written, marked, and the exit status says so."""
+    _signal_on_call(monkeypatch, bench._SpinController, "step", 500, signum)
     out = tmp_path / "loop.json"
-    timer = threading.Timer(1.5, os.kill, args=(os.getpid(), signum))
-    timer.daemon = True
-    timer.start()
-    try:
-        status = main(["--seconds", "4", "--rounds", "2", "--configs", "host", "host-spin",
-                       "--json", str(out)])
-    finally:
-        timer.cancel()
+    status = main(["--seconds", "4", "--rounds", "2", "--configs", "host", "host-spin",
+                   "--json", str(out)])
     assert status == 128 + signum
     results = json.loads(out.read_text())
     assert results["interrupted_by_signal"] == signum
     assert set(results["runs"]) == {"host"}  # host-spin never started
     host = results["runs"]["host"]
     assert host["stop_reason"] == "signal" and host["stop_signal"] == signum
-    assert 200 < host["cycles"] < 2000  # stopped within its first 2 s round
+    assert host["cycles"] == 500 and host["rounds_run"] == 1 and host["interrupted"]
     assert "throughput" not in results
     printed = capsys.readouterr().out
     assert f"interrupted by signal {signum}" in printed and "[host-spin]" not in printed
+    assert "benchmark interrupted: 1 of 2 rounds" in printed
+
+
+def test_a_signal_between_runs_ends_the_benchmark_too(tmp_path: Path, capsys, monkeypatch
+                                                      ) -> None:
+    """A signal outside a loop run (here while the speed gauge of the second run is read) is
+    recorded, not raised: the next run does not start and what ran is written."""
+    _signal_on_call(monkeypatch, bench, "_numpy_call_ns", 2, signal.SIGTERM)
+    out = tmp_path / "loop.json"
+    status = main(["--seconds", "1", "--configs", "host", "host-spin", "--json", str(out)])
+    assert status == 128 + signal.SIGTERM
+    results = json.loads(out.read_text())
+    assert results["interrupted_by_signal"] == signal.SIGTERM
+    host = results["runs"]["host"]
+    assert host["stop_reason"] == "duration" and host["cycles"] == 1000
+    assert "host-spin" not in results["runs"] and host["interrupted"]
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are restored
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_signal_ends_the_franka_benchmark(tmp_path: Path, capsys, monkeypatch) -> None:
+    """Through the stub: the client's loop stops on the signal, holds against the stub (which
+    is still serving) and the next setting does not start."""
+    pytest.importorskip("pylibfranka")
+    from qpwipe import wiping
+
+    _signal_on_call(monkeypatch, wiping.WipingBehaviour, "step", 400, signal.SIGINT)
+    out = tmp_path / "franka.json"
+    status = main(["--backend", "franka", "--seconds", "3", "--configs", "default",
+                   "one-sleep", "--json", str(out)])
+    assert status == 128 + signal.SIGINT
+    results = json.loads(out.read_text())
+    assert set(results["runs"]) == {"default"}
+    run = results["runs"]["default"]
+    assert run["aborted"] is None
+    assert run["loop"]["stop_reason"] == "signal" and run["loop"]["hold_cycles"] >= 1
+    assert 390 <= run["loop"]["cycles"] <= 400
 
 
 def test_unknown_settings_and_too_short_rounds_are_rejected(capsys) -> None:

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from qpwipe.bench import (
+    BenchmarkSignals,
     interrupting_signal,
     loop_settings,
     machine_info,
@@ -75,6 +76,9 @@ def print_targets(runs: dict[str, dict[str, Any]]) -> None:
                                           ("longest_miss_run", 1, "d", ""))
         ]
         host = " (no controller: the host's share)" if summary.get("host_work_s") else ""
+        if summary.get("interrupted"):
+            host += (f" (benchmark interrupted: {summary.get('rounds_run')} of "
+                     f"{summary.get('rounds')} rounds)")
         print(f"  {name:<12} " + " | ".join(cells) + host)
 
 
@@ -107,7 +111,22 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.seconds <= 0:
         parser.error("--seconds must be > 0")
-    interrupted: int | None = None
+    with BenchmarkSignals() as signals:
+        results = _run(args, parser, signals)
+        interrupted = signals.signum
+        results["interrupted_by_signal"] = interrupted
+        if interrupted is not None:
+            print(f"interrupted by signal {interrupted}: the run under way ended cleanly and "
+                  f"no other started; the figures above cover what ran")
+        if args.json is not None:
+            write_json(args.json, results)  # atomic: a crash leaves no half-written file
+            print(f"wrote {args.json}")
+    return 0 if interrupted is None else 128 + interrupted
+
+
+def _run(args: argparse.Namespace, parser: argparse.ArgumentParser,
+         signals: BenchmarkSignals) -> dict[str, Any]:
+    """The benchmark's runs, printed; their figures for the JSON."""
     if args.backend == "franka":
         from qpwipe.franka_bench import run_franka_benchmark
 
@@ -116,43 +135,35 @@ def main(argv: list[str] | None = None) -> int:
         unknown = [name for name in names if name not in settings]
         if unknown:
             parser.error(f"unknown --configs {unknown}; choose from {list(settings)}")
-        results = {"machine": machine_info(), "backend": "franka", "seconds": args.seconds,
-                   "runs": {}}
+        results: dict[str, Any] = {"machine": machine_info(), "backend": "franka",
+                                   "seconds": args.seconds, "runs": {}}
         for name in names:
+            if signals.signum is not None:
+                break
             setting = settings[name]
             run = run_franka_benchmark(args.seconds, setting.hygiene, setting.sleep_chunk_s)
             results["runs"][name] = run
             print_franka(f"franka via stub, {name}", run)
-            interrupted = interrupting_signal({name: run["loop"]})
-            if interrupted is not None:
-                break
-    else:
-        names = args.configs or list(loop_settings())
-        print(f"running {', '.join(names)}: {args.seconds:g} s each in {args.rounds} "
-              "interleaved round(s)", flush=True)
-        try:
-            runs, states = run_settings(args.seconds, names, rounds=args.rounds)
-        except QpwipeValueError as exc:
-            parser.error(str(exc))
-        results = {"machine": machine_info(), "backend": "sim", "seconds": args.seconds,
-                   "rounds": args.rounds, "runs": runs}
-        for name, summary in runs.items():
-            print_summary(name, summary)
-        print_targets(runs)
-        interrupted = interrupting_signal(runs)
-        if states and interrupted is None:
-            tp = throughput(states, args.throughput_seconds)
-            results["throughput"] = tp
-            print(f"[throughput] Controller.step alone: {tp['steps_per_s']:.0f} steps/s "
-                  f"({tp['mean_step_us']:.1f} us each) on one core")
-    results["interrupted_by_signal"] = interrupted
-    if interrupted is not None:
-        print(f"interrupted by signal {interrupted}: the run it stopped ended cleanly and no "
-              f"other started; the figures above cover what ran")
-    if args.json is not None:
-        write_json(args.json, results)  # atomic: a crash leaves no half-written file
-        print(f"wrote {args.json}")
-    return 0 if interrupted is None else 128 + interrupted
+            signals.note(interrupting_signal({name: run["loop"]}))
+        return results
+    names = args.configs or list(loop_settings())
+    print(f"running {', '.join(names)}: {args.seconds:g} s each in {args.rounds} "
+          "interleaved round(s)", flush=True)
+    try:
+        runs, states = run_settings(args.seconds, names, rounds=args.rounds, signals=signals)
+    except QpwipeValueError as exc:
+        parser.error(str(exc))
+    results = {"machine": machine_info(), "backend": "sim", "seconds": args.seconds,
+               "rounds": args.rounds, "runs": runs}
+    for name, summary in runs.items():
+        print_summary(name, summary)
+    print_targets(runs)
+    if states and signals.signum is None:
+        tp = throughput(states, args.throughput_seconds)
+        results["throughput"] = tp
+        print(f"[throughput] Controller.step alone: {tp['steps_per_s']:.0f} steps/s "
+              f"({tp['mean_step_us']:.1f} us each) on one core")
+    return results
 
 
 if __name__ == "__main__":
