@@ -6,8 +6,8 @@ first one the robot waits for. ``ControlLoop`` therefore calls ``controller.warm
 ``backend.peek()``'s state before its first tick (``LoopConfig.warm_up_steps``). This benchmark
 runs the wiping task's first ``--cycles`` cycles at 1 kHz with the MuJoCo backend, each trial in
 a fresh Python process (so every first call is a first call), alternating
-``warm_up_steps=0`` and the default, and reports the work (read to write) and compute of the
-first cycles and the time of the warm-up.
+``warm_up_steps=0`` and the default, and reports the work (read end to the command's
+hand-over) and compute of the first cycles and the time of the warm-up.
 
 Usage::
 

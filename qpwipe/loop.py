@@ -141,9 +141,9 @@ class LoopConfig:
             polling (typically 50-200 µs) is descheduled, and the next cycle runs on cold
             caches and branch predictors, two to three times slower; short sleeps keep it
             scheduled without spinning (docs/benchmarks.md has the figures).
-        budget_s: Work budget of one cycle, read end to write end [s]; ``None`` is the nominal
-            period. A cycle whose work exceeds it, or that starts more than one period after its
-            tick, is a *miss*.
+        budget_s: Work budget of one cycle, read end to the command's hand-over [s]; ``None``
+            is the nominal period. A cycle whose work exceeds it, or that starts more than one
+            period after its tick, is a *miss*.
         late_threshold_s: A scheduled cycle starting this long after its tick counts as *late*
             [s]; ``None`` is 10 % of the period.
         hold_cycles: Safe commands (``controller.hold``) sent after a stop signal or
@@ -279,7 +279,7 @@ class LoopReport:
             are slack.
         missed: True for a miss: ``work_ns > budget_ns``, or (own schedule) the cycle started more
             than one period after its tick.
-        cycles: Cycles completed (controller steps answered by a write).
+        cycles: Cycles completed (controller steps whose command was handed over).
         first_cycle: Cycle index of the arrays' first entry.
         misses: Number of missed cycles.
         late_cycles: Scheduled cycles that started more than ``late_threshold_ns`` after their tick.
@@ -290,7 +290,9 @@ class LoopReport:
             cycles and skipped ticks): a Franka arm stops after 20.
         hold_cycles: Safe commands sent at the end (after a signal or an error).
         stop_reason: See :class:`StopReason`.
-        stop_signal: Number of the signal that stopped the run, if one did.
+        stop_signal: Number of the signal (SIGINT, SIGTERM) received during the run, if one
+            was: the run's stop reason is ``"signal"``, or ``"exception"`` when an error
+            ended it after the signal (a hold that failed, say).
         exception_type, exception_message: The exception that ended the run, if one did.
         exception_cycle: Index of the cycle the exception interrupted.
         finished: ``backend.finish()`` completed.
@@ -909,7 +911,9 @@ class ControlLoop:
         """Best effort after ``exc``: one safe command if the backend can take it, then finish.
 
         A state read but not yet answered (phase 2, 3) gets the hold command directly; after a
-        write (phase 0, 4) a fresh state is read first, since a robot takes one command per state;
+        write (phase 0, 4) a fresh state is read first, since a robot takes one command per state
+        (a split simulator stopped in phase 4, before its step, gives the same state again, and
+        the hold's write replaces the command it took);
         after a failed read (1) the backend is left alone; after a failed ``finish`` (5) nothing
         more is tried. Failures here are logged and noted on ``exc``, never raised over it.
         """
@@ -969,7 +973,8 @@ class ControlLoop:
             longest_miss_run=timeline.longest_run,
             hold_cycles=outcome.hold_cycles,
             stop_reason=reason,
-            stop_signal=signum if reason is StopReason.SIGNAL and signum > 0 else None,
+            # a signal received is reported even when an error ended the stop that followed
+            stop_signal=signum if signum > 0 else None,
             exception_type=None if exc is None else type(exc).__qualname__,
             exception_message=None if exc is None else str(exc),
             exception_cycle=None if exc is None else outcome.exception_cycle,

@@ -395,6 +395,10 @@ def run_wipe(
             raise
         finally:
             metrics = compute_metrics(log, behaviour, robot, backend.period_s)
+            if log.has_coverage:
+                # the board after the last step: the log's rows hold the state each command
+                # answered, before its step
+                metrics["coverage"] = float(backend.coverage)  # type: ignore[attr-defined]
             metrics["wall_time_s"] = time.perf_counter() - wall_start
             metrics["controller"] = scenario.run.controller
             metrics["backend"] = scenario.run.backend

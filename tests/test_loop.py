@@ -279,6 +279,24 @@ def test_which_backends_split_their_write(model: RobotModel, sim: RecordingSim) 
     assert not splits_write(sim)  # overrides write only: its write is what gets called
     assert not splits_write(OnlyWrite())  # Backend's submit is its write
 
+    class CountingWrite:
+        """A mixin that records writes."""
+
+        writes = 0
+
+        def write(self, command: TorqueCommand) -> None:
+            type(self).writes += 1
+            super().write(command)  # type: ignore[misc]
+
+    class Mixed(CountingWrite, PinocchioBackend):
+        pass
+
+    # the mixin's write comes first in the MRO but does not define submit: not split
+    assert not splits_write(Mixed(model))
+    patched = PinocchioBackend(model)
+    patched.write = lambda command: None  # type: ignore[method-assign]
+    assert not splits_write(patched)  # replaced on the object: that write is called
+
 
 def test_the_loop_times_a_simulators_step_apart(model: RobotModel) -> None:
     """The split path: submit in the work, then the hook on the state the command answers,
@@ -308,6 +326,84 @@ def test_the_loop_times_a_simulators_step_apart(model: RobotModel) -> None:
         reference.write(controller.command)
     np.testing.assert_allclose(sim.read().q, state.q, rtol=0.0, atol=1e-12)
     np.testing.assert_allclose(sim.read().dq, state.dq, rtol=0.0, atol=1e-12)
+
+
+def test_the_pinocchio_plants_halves(model: RobotModel) -> None:
+    plant = PinocchioBackend(model)
+    state = plant.reset()
+    with pytest.raises(BackendError, match="no command submitted"):
+        plant.advance()
+    command = TorqueCommand()
+    command.set_total(model.gravity(state.q), model.gravity(state.q))
+    bad = TorqueCommand()
+    bad.tau_total[3] = float("nan")
+    plant.submit(command)
+    with pytest.raises(QpwipeValueError, match="tau_total"):
+        plant.submit(bad)  # refused; the good command stays the one taken
+    assert state.t == 0.0
+    plant.advance()
+    assert state.t == pytest.approx(1e-3)
+    np.testing.assert_array_equal(state.tau_J, command.tau_total)
+    with pytest.raises(BackendError, match="no command submitted"):
+        plant.advance()
+    plant.submit(command)
+    plant.reset()  # drops the command taken
+    with pytest.raises(BackendError, match="no command submitted"):
+        plant.advance()
+
+
+class FailingAdvanceSim(SplitRecordingSim):
+    """The split plant whose step raises once, at its ``fail_at``-th call."""
+
+    def __init__(self, model: RobotModel, fail_at: int) -> None:
+        super().__init__(model)
+        self.fail_at = fail_at
+        self.advances = 0
+        self.finished = 0
+
+    def advance(self) -> None:
+        self.advances += 1
+        if self.advances == self.fail_at:
+            self.calls.append("advance failed")
+            raise BackendError("plant step failed")
+        super().advance()
+
+    def finish(self) -> None:
+        self.finished += 1
+
+
+@pytest.mark.parametrize("where", ["hook", "should_stop", "advance"])
+def test_an_error_after_the_submit_on_the_split_path(model: RobotModel, where: str) -> None:
+    """An error after the command was handed over but before the simulator's step (the hook,
+    the stop check) or in the step: the hold replaces the pending command and is stepped once,
+    then finish; the report says where it stopped."""
+    sim = FailingAdvanceSim(model, fail_at=6 if where == "advance" else -1)
+    controller = GravityPD(model)
+
+    def on_cycle(index: int, state: RobotState, command: TorqueCommand) -> None:
+        if where == "hook" and index == 5:
+            raise RuntimeError("hook failed")
+
+    cycles = [0]
+
+    def should_stop() -> bool:
+        cycles[0] += 1
+        if where == "should_stop" and cycles[0] == 6:
+            raise RuntimeError("stop check failed")
+        return False
+
+    loop = ControlLoop(controller, sim, FREE, on_cycle=on_cycle)
+    with pytest.raises((RuntimeError, BackendError)) as info:
+        loop.run(max_cycles=50, should_stop=should_stop)
+    report = report_from(info.value)
+    assert report is not None and report.exception_cycle == 5 and report.cycles == 5
+    failed_step = ["advance failed"] if where == "advance" else []
+    # five whole cycles, the sixth's command taken but never stepped, then the hold stepped
+    assert sim.calls == ["submit", "advance"] * 5 + ["submit"] + failed_step + [
+        "submit", "advance"]
+    assert controller.calls[-1] == "hold" and controller.holds == 1
+    assert report.hold_cycles == 1 and report.finished and sim.finished == 1
+    assert sim.read().t == pytest.approx(6e-3)  # five cycles and the hold: six steps
 
 
 def test_timing_records_add_up(model: RobotModel, sim: RecordingSim) -> None:

@@ -115,14 +115,17 @@ class Backend(abc.ABC):
 
 def splits_write(backend: Backend) -> bool:
     """True when ``backend``'s :meth:`~Backend.submit` and :meth:`~Backend.advance` are the two
-    halves of its ``write``: both are its own (not :class:`Backend`'s defaults) and defined by
-    the class that defines its ``write`` or by a subclass of it. A subclass that overrides only
-    ``write`` is not split, so its ``write`` is what gets called."""
+    halves of its ``write``: both are its own (not :class:`Backend`'s defaults), each defined by
+    the class that defines its ``write`` or by a subclass of that class, and none of the three
+    is replaced on the instance itself. Otherwise (a subclass or a mixin that overrides only
+    ``write``, a ``write`` patched onto the object) its ``write`` is what gets called."""
+    if any(name in vars(backend) for name in ("write", "submit", "advance")):
+        return False
     mro = type(backend).__mro__
 
-    def owner(name: str) -> int:
-        return next(i for i, cls in enumerate(mro) if name in vars(cls))
+    def owner(name: str) -> type:
+        return next(cls for cls in mro if name in vars(cls))
 
-    base = mro.index(Backend)
     write, submit, advance = owner("write"), owner("submit"), owner("advance")
-    return submit < base and advance < base and submit <= write and advance <= write
+    return (submit is not Backend and advance is not Backend
+            and issubclass(submit, write) and issubclass(advance, write))

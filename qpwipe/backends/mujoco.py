@@ -243,7 +243,8 @@ class MujocoBackend(Backend):
     # ------------------------------------------------------------------ Backend interface
 
     def read(self) -> SimRobotState:
-        """The state after the last :meth:`write` (or :meth:`reset`), updated in place.
+        """The state after the last step (:meth:`write` or :meth:`advance`) or :meth:`reset`,
+        updated in place.
 
         ``t`` [s] is the simulated time, ``q`` [rad], ``dq`` [rad/s], ``f_ext`` [N, N m] (base
         frame, about the tool point, robot-on-environment sign), ``tau_J`` [N m] the actuator
