@@ -175,9 +175,10 @@ def run(cycles: int, block: int, warmup: int) -> dict[str, object]:
                                   "warmup": warmup, "variants": {}}
     base = percentiles_us(variants[0].times_ns)
     for var in variants:
-        stats = percentiles_us(var.times_ns)
-        stats["ratio_p50_to_qpwipe"] = stats["p50"] / base["p50"]
-        stats["ratio_p99_to_qpwipe"] = stats["p99"] / base["p99"]
+        times = percentiles_us(var.times_ns)
+        stats: dict[str, object] = dict(times)
+        stats["ratio_p50_to_qpwipe"] = times["p50"] / base["p50"]
+        stats["ratio_p99_to_qpwipe"] = times["p99"] / base["p99"]
         ctrl = var.command_source
         diag = getattr(ctrl, "diagnostics", None)
         if diag is not None:
