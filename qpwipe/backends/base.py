@@ -119,7 +119,8 @@ def splits_write(backend: Backend) -> bool:
     the class that defines its ``write`` or by a subclass of that class, and none of the three
     is replaced on the instance itself. Otherwise (a subclass or a mixin that overrides only
     ``write``, a ``write`` patched onto the object) its ``write`` is what gets called."""
-    if any(name in vars(backend) for name in ("write", "submit", "advance")):
+    own = getattr(backend, "__dict__", {})  # none with __slots__
+    if any(name in own for name in ("write", "submit", "advance")):
         return False
     mro = type(backend).__mro__
 
