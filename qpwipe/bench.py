@@ -452,8 +452,6 @@ def interrupting_signal(summaries: dict[str, dict[str, Any]]) -> int | None:
     for summary in summaries.values():
         if summary.get("stop_signal"):
             return int(summary["stop_signal"])
-        if summary.get("stop_reason") == StopReason.SIGNAL.value:
-            return int(signal.SIGINT)
     return None
 
 
