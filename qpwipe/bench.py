@@ -9,19 +9,22 @@ compute latency of ``Controller.step`` (p50/p90/p99/p99.9/max), deadline misses 
 fraction) and the longest run of consecutive misses (the robot stops after 20). Settings:
 
 * ``default``: what ``LoopConfig()`` and ``qpwipe wipe --realtime`` use: the garbage
-  collector disabled and frozen, and the wait before each tick slept in pieces of at most
-  50 µs (``LoopConfig.sleep_chunk_s``);
-* ``one-sleep``: as ``default``, but the wait slept in one piece;
-* ``sleep-100us``: as ``default``, but in pieces of at most 100 µs (the default until
+  collector disabled and frozen, the wait before each tick slept in pieces of at most
+  50 µs (``LoopConfig.sleep_chunk_s``) to 200 µs before it, then spun; after a sleep that woke
+  past its tick, the waits of the next 2 s spun whole (``LoopConfig.late_wake_spin_s``; the
+  ``"adaptive"`` wait mode, the default since the night of 2026-12-16);
+* ``pieces``: as ``default``, but always sleeping (the default until then);
+* ``one-sleep``: as ``pieces``, but the wait slept in one piece;
+* ``sleep-100us``: as ``pieces``, but in pieces of at most 100 µs (the default until
   2026-12-13);
 * ``spin``: as ``default``, but the whole wait spun on the clock (no sleep at all);
-* ``spin-400us``: as ``default``, but spinning the last 400 µs before the tick instead of
+* ``spin-400us``: as ``pieces``, but spinning the last 400 µs before the tick instead of
   200 µs (``LoopConfig.spin_margin_s``);
 * ``gc-on``: as ``default``, but the garbage collector left running;
 * ``mlock``: ``default`` plus the process's memory locked (``mlockall``);
 * ``rt-sched``: ``default`` plus SCHED_FIFO 80, pinned to one CPU, memory locked;
 * ``off``: none of the measures (GC running, one sleep per wait);
-* ``host``: ``default``'s schedule, waits and hygiene with no controller and no simulation: each
+* ``host``: ``pieces``' schedule, waits and hygiene with no controller and no simulation: each
   cycle's work is a spin of 100 µs on the clock (about the wiping step's median). Its misses
   and period maxima are the host's share for this way of waiting (the hypervisor taking the
   vCPU away), which no controller code can remove; read the other settings against it;
@@ -31,7 +34,8 @@ fraction) and the longest run of consecutive misses (the robot stops after 20). 
   cycle (a fixed number of numpy calls, about 100 µs of them back to back) instead of 100 µs on
   the clock. A clock spin is stretched only when the host takes the vCPU away; real work is
   also stretched when the host slows the vCPU down (noisy neighbours, cold caches), as the
-  controller's is. Since 2026-12-16.
+  controller's is. Since 2026-12-16;
+* ``host-fixed-adaptive``: the fixed-work baseline with ``default``'s waits.
 
 Every run also records the time the hypervisor gave this VM's vCPUs to other tenants during it
 (``steal_ms``, the ``steal`` column of ``/proc/stat``, summed over the CPUs), and the work
@@ -142,6 +146,7 @@ class Setting:
         hygiene: GC, affinity, SCHED_FIFO and memory lock around the run.
         sleep_chunk_s: ``LoopConfig.sleep_chunk_s`` [s] (None: one sleep per wait).
         spin_margin_s: ``LoopConfig.spin_margin_s`` [s] (a whole period: never sleep).
+        late_wake_spin_s: ``LoopConfig.late_wake_spin_s`` [s] (None: always sleep).
         host_work_s: None for the wiping task; else the host baseline: no controller and no
             simulation, each cycle's work a spin of this long [s] on the clock, or (with
             ``host_fixed_work``) a fixed amount of work that takes this long back to back.
@@ -150,6 +155,7 @@ class Setting:
     hygiene: RealtimeConfig
     sleep_chunk_s: float | None = LoopConfig().sleep_chunk_s
     spin_margin_s: float = LoopConfig().spin_margin_s
+    late_wake_spin_s: float | None = LoopConfig().late_wake_spin_s
     host_work_s: float | None = None
     host_fixed_work: bool = False
     """For a host baseline: the work is a fixed number of numpy calls (calibrated to take
@@ -161,22 +167,25 @@ def loop_settings() -> dict[str, Setting]:
     cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     cpus = None if cpu is None else {cpu}
     default = RealtimeConfig()
+    pieces = wait_settings("pieces")
+    spin = wait_settings("spin")
     return {
         "default": Setting(default),
-        "one-sleep": Setting(default, sleep_chunk_s=None),
-        "sleep-100us": Setting(default, sleep_chunk_s=100e-6),
-        "spin": Setting(default, spin_margin_s=wait_settings("spin")[1]),
-        "spin-400us": Setting(default, spin_margin_s=400e-6),
+        "pieces": Setting(default, **pieces),
+        "one-sleep": Setting(default, **wait_settings("one-sleep")),
+        "sleep-100us": Setting(default, sleep_chunk_s=100e-6, late_wake_spin_s=None),
+        "spin": Setting(default, **spin),
+        "spin-400us": Setting(default, spin_margin_s=400e-6, late_wake_spin_s=None),
         "gc-on": Setting(RealtimeConfig(disable_gc=False, freeze_gc=False)),
         "mlock": Setting(RealtimeConfig(lock_memory=True)),
         "rt-sched": Setting(RealtimeConfig(cpus=cpus, fifo_priority=80, lock_memory=True)),
-        "off": Setting(RealtimeConfig.off(), sleep_chunk_s=None),
-        "host": Setting(default, host_work_s=HOST_WORK_S),
-        "host-spin": Setting(default, spin_margin_s=wait_settings("spin")[1],
-                             host_work_s=HOST_WORK_S),
-        "host-fixed": Setting(default, host_work_s=HOST_WORK_S, host_fixed_work=True),
-        "host-fixed-spin": Setting(default, spin_margin_s=wait_settings("spin")[1],
-                                   host_work_s=HOST_WORK_S, host_fixed_work=True),
+        "off": Setting(RealtimeConfig.off(), sleep_chunk_s=None, late_wake_spin_s=None),
+        "host": Setting(default, **pieces, host_work_s=HOST_WORK_S),
+        "host-spin": Setting(default, **spin, host_work_s=HOST_WORK_S),
+        "host-fixed": Setting(default, **pieces, host_work_s=HOST_WORK_S, host_fixed_work=True),
+        "host-fixed-spin": Setting(default, **spin, host_work_s=HOST_WORK_S,
+                                   host_fixed_work=True),
+        "host-fixed-adaptive": Setting(default, host_work_s=HOST_WORK_S, host_fixed_work=True),
     }
 
 
@@ -356,6 +365,7 @@ def _loop_config(seconds: float, setting: Setting) -> LoopConfig:
     """The paced 1 kHz loop of a ``seconds`` [s] run under ``setting``."""
     return LoopConfig(realtime=True, hygiene=setting.hygiene,
                       sleep_chunk_s=setting.sleep_chunk_s, spin_margin_s=setting.spin_margin_s,
+                      late_wake_spin_s=setting.late_wake_spin_s,
                       capacity=int(seconds * 1000) + 100)
 
 
@@ -424,6 +434,8 @@ def run_settings(
         summary["interrupted"] = stopped
         summary["sleep_chunk_s"] = settings[name].sleep_chunk_s
         summary["spin_margin_s"] = settings[name].spin_margin_s
+        summary["late_wake_spin_s"] = settings[name].late_wake_spin_s
+        summary["late_wake_spin_max_s"] = LoopConfig().late_wake_spin_max_s
         summary["phases_at_end"] = [run.phase_at_end for run in runs[name]]
         summary["solver_failures"] = sum(run.solver_failures for run in runs[name])
         summary["numpy_add7_ns"] = gauges[name]

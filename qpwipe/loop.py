@@ -18,11 +18,15 @@ within the period, so a slow step delays the next tick (a late cycle, a miss pas
 With a split ``write`` the hook sees the state the command answers, as it does with a robot.
 
 Pacing follows the backend (see :class:`Pacing`): a robot (``backend.paces_itself``) sets the rate
-through its blocking ``read`` and the loop never sleeps; a lockstep simulator runs either as fast as
-it can (``LoopConfig.realtime=False``) or on the loop's own absolute schedule at
-``LoopConfig.rate_hz``: ``next_tick += period``, sleeping until ``spin_margin_s`` before the tick
-and spinning on :func:`time.perf_counter_ns` for the rest, so oversleep never accumulates.
-What happens to ticks that are already past is the explicit :class:`LatePolicy`.
+through its blocking ``read`` (the loop at most sleeps in short pieces until shortly before the
+state is due); a lockstep simulator runs either as fast as it can (``LoopConfig.realtime=False``)
+or on the loop's own absolute schedule at ``LoopConfig.rate_hz``: ``next_tick += period``,
+sleeping until ``spin_margin_s`` before the tick and spinning on :func:`time.perf_counter_ns` for
+the rest, so oversleep never accumulates. A sleep that wakes past its tick (the host took the
+vCPU away for longer than the margin) makes the loop spin its waits whole for
+``LoopConfig.late_wake_spin_s`` (doubled at each further late wake, up to
+``late_wake_spin_max_s``) before it sleeps again. What happens to ticks that are already
+past is the explicit :class:`LatePolicy`.
 
 Every cycle's timing goes into preallocated ``int64`` arrays [ns] (no allocation, logging or
 formatting on the hot path beyond the integers Python itself creates), and the
@@ -50,7 +54,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import FrameType
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -141,6 +145,18 @@ class LoopConfig:
             polling (typically 50-200 µs) is descheduled, and the next cycle runs on cold
             caches and branch predictors, two to three times slower; short sleeps keep it
             scheduled without spinning (docs/benchmarks.md has the figures).
+        late_wake_spin_s: The loop's own schedule only: after a wait whose sleep woke past its
+            tick (a wake-up later than ``spin_margin_s`` allowed for: the host took the
+            sleeping vCPU away), spin every wait whole, without sleeping, for this long [s],
+            then sleep again; ``None`` always sleeps. Each further late wake doubles the time,
+            up to ``late_wake_spin_max_s``; a late wake after more than that of sleeping
+            starts again from this. Where sleeping works, the loop sleeps; where the host
+            makes sleeps late (a shared virtual machine), it soon spins nearly always, at the
+            price of a core while it does. Every such wake is counted
+            (``LoopReport.late_wakes``), and so are the waits spun for them
+            (``LoopReport.spun_waits``).
+        late_wake_spin_max_s: The longest stretch of spun waits after a late wake [s]
+            (``late_wake_spin_s`` doubled at each late wake stops here).
         budget_s: Work budget of one cycle, read end to the command's hand-over [s]; ``None``
             is the nominal period. A cycle whose work exceeds it, or that starts more than one
             period after its tick, is a *miss*.
@@ -170,6 +186,8 @@ class LoopConfig:
     late_policy: LatePolicy = LatePolicy.CATCH_UP
     spin_margin_s: float = 200e-6
     sleep_chunk_s: float | None = 50e-6
+    late_wake_spin_s: float | None = 2.0
+    late_wake_spin_max_s: float = 60.0
     budget_s: float | None = None
     late_threshold_s: float | None = None
     hold_cycles: int = 1
@@ -184,6 +202,14 @@ class LoopConfig:
         nonnegative_float("LoopConfig.spin_margin_s", self.spin_margin_s)
         if self.sleep_chunk_s is not None:
             positive_float("LoopConfig.sleep_chunk_s", self.sleep_chunk_s)
+        positive_float("LoopConfig.late_wake_spin_max_s", self.late_wake_spin_max_s)
+        if self.late_wake_spin_s is not None:
+            positive_float("LoopConfig.late_wake_spin_s", self.late_wake_spin_s)
+            if self.late_wake_spin_s > self.late_wake_spin_max_s:
+                raise QpwipeValueError(
+                    f"LoopConfig.late_wake_spin_s ({self.late_wake_spin_s!r} s) must not exceed "
+                    f"late_wake_spin_max_s ({self.late_wake_spin_max_s!r} s)"
+                )
         if self.budget_s is not None:
             positive_float("LoopConfig.budget_s", self.budget_s)
         if self.late_threshold_s is not None:
@@ -201,32 +227,53 @@ class LoopConfig:
             )
 
 
-WAIT_MODES = ("pieces", "one-sleep", "spin")
+WAIT_MODES = ("adaptive", "pieces", "one-sleep", "spin")
 """How a loop can wait for its next tick (:func:`wait_settings`)."""
 
 
-def wait_settings(mode: str, rate_hz: float = 1000.0) -> tuple[float | None, float]:
-    """``(sleep_chunk_s, spin_margin_s)`` [s] of a wait mode, for :class:`LoopConfig`.
+class WaitSettings(TypedDict):
+    """The :class:`LoopConfig` fields a wait mode sets (``LoopConfig(**wait_settings(mode))``)."""
 
-    * ``"pieces"``: LoopConfig's default: sleeps of at most 50 µs, then a 200 µs spin;
-    * ``"one-sleep"``: one sleep, then the same spin (a robot's ``read`` blocks for the wait);
+    sleep_chunk_s: float | None
+    spin_margin_s: float
+    late_wake_spin_s: float | None
+
+
+def wait_settings(mode: str, rate_hz: float = 1000.0) -> WaitSettings:
+    """The :class:`LoopConfig` fields [s] of a wait mode, as keyword arguments.
+
+    * ``"adaptive"``: LoopConfig's default: sleeps of at most 50 µs, then a 200 µs spin; after
+      a sleep that woke past its tick, 2 s of waits spun whole, doubling at each further late
+      wake up to 60 s (``late_wake_spin_s``, ``late_wake_spin_max_s``);
+    * ``"pieces"``: the same sleeps and spin, always (the default until 2026-12-16);
+    * ``"one-sleep"``: one sleep, then the same spin, always (a robot's ``read`` blocks for
+      the wait);
     * ``"spin"``: the whole wait spun on the clock. The lowest latency and fewest misses on a
       virtual machine (a vCPU that never halts is not descheduled; docs/benchmarks.md), at
       the price of a whole core.
 
     With a backend that paces itself (a robot) the loop cannot spin for a state: there
-    ``"spin"`` and ``"one-sleep"`` both leave the whole wait to the blocking ``read``.
+    ``"spin"`` and ``"one-sleep"`` both leave the whole wait to the blocking ``read``, and
+    ``"adaptive"`` is ``"pieces"``.
 
     Raises:
         QpwipeValueError: an unknown mode.
     """
     default = LoopConfig()
+    if mode == "adaptive":
+        return WaitSettings(sleep_chunk_s=default.sleep_chunk_s,
+                            spin_margin_s=default.spin_margin_s,
+                            late_wake_spin_s=default.late_wake_spin_s)
     if mode == "pieces":
-        return default.sleep_chunk_s, default.spin_margin_s
+        return WaitSettings(sleep_chunk_s=default.sleep_chunk_s,
+                            spin_margin_s=default.spin_margin_s, late_wake_spin_s=None)
     if mode == "one-sleep":
-        return None, default.spin_margin_s
+        return WaitSettings(sleep_chunk_s=None, spin_margin_s=default.spin_margin_s,
+                            late_wake_spin_s=None)
     if mode == "spin":
-        return default.sleep_chunk_s, 1.0 / positive_float("rate_hz", rate_hz)
+        return WaitSettings(sleep_chunk_s=default.sleep_chunk_s,
+                            spin_margin_s=1.0 / positive_float("rate_hz", rate_hz),
+                            late_wake_spin_s=None)
     raise QpwipeValueError(f"wait mode must be one of {WAIT_MODES}, got {mode!r}")
 
 
@@ -306,6 +353,11 @@ class LoopReport:
             (:func:`~qpwipe.backends.base.splits_write`): ``plant_ns`` is its simulator's step,
             outside the work. False: ``write_ns`` is the whole write and ``plant_ns`` only loop
             overhead.
+        late_wakes: Waits of the loop's own schedule whose sleep ended after the tick (the
+            wake-up came later than ``LoopConfig.spin_margin_s`` allowed for; the cycle started
+            late).
+        spun_waits: Waits of the loop's own schedule spun whole, without sleeping, because of
+            a late wake before them (``LoopConfig.late_wake_spin_s``).
     """
 
     start_ns: NDArray[np.int64]
@@ -341,6 +393,8 @@ class LoopReport:
     realtime: RealtimeStatus
     warm_up_ns: int = 0
     plant_timed: bool = False
+    late_wakes: int = 0
+    spun_waits: int = 0
 
     @property
     def recorded(self) -> int:
@@ -409,6 +463,8 @@ class LoopReport:
             "realtime": self.realtime.as_dict(),
             "warm_up_us": self.warm_up_ns * 1e-3,
             "plant_timed": self.plant_timed,
+            "late_wakes": self.late_wakes,
+            "spun_waits": self.spun_waits,
         }
 
 
@@ -420,7 +476,8 @@ def merge_reports(reports: list[LoopReport], skip_first: int = 0) -> LoopReport:
     """Several runs' cycles as one report, e.g. settings interleaved in rounds.
 
     The first ``skip_first`` recorded cycles of each run (its warm-up) are left out of the
-    arrays; counts (cycles, misses, late cycles, skipped ticks, hold cycles) are summed over the
+    arrays; counts (cycles, misses, late cycles, skipped ticks, hold cycles, late wakes, spun
+    waits) are summed over the
     whole runs and ``longest_miss_run`` is the longest of any run (a run never continues
     another). ``start_ns`` runs on: each run's starts are shifted by the elapsed times of the
     runs before it. The outcome fields (stop reason, exception, realtime status) are those of
@@ -454,6 +511,8 @@ def merge_reports(reports: list[LoopReport], skip_first: int = 0) -> LoopReport:
         skipped_ticks=sum(r.skipped_ticks for r in reports),
         longest_miss_run=max(r.longest_miss_run for r in reports),
         hold_cycles=sum(r.hold_cycles for r in reports),
+        late_wakes=sum(r.late_wakes for r in reports),
+        spun_waits=sum(r.spun_waits for r in reports),
         elapsed_ns=offset,
     )
 
@@ -487,6 +546,8 @@ class _Timeline:
         self.late = 0
         self.skipped = 0
         self.longest_run = 0
+        self.late_wakes = 0
+        self.spun_waits = 0
         self.elapsed_ns = 0
 
     def arrays(self) -> tuple[NDArray[Any], ...]:
@@ -513,6 +574,10 @@ class _Timing:
     margin_ns: int
     chunk_ns: int
     """Longest single sleep [ns] (a huge value when sleeps are not chunked)."""
+    late_wake_spin_ns: int
+    """Waits spun whole after a first late wake [ns] (-1: never; ``late_wake_spin_s``)."""
+    late_wake_spin_max_ns: int
+    """The longest such stretch [ns] (``LoopConfig.late_wake_spin_max_s``)."""
 
 
 @dataclass(slots=True)
@@ -684,6 +749,10 @@ class ControlLoop:
                 NO_CHUNK_NS if config.sleep_chunk_s is None
                 else max(1, round(config.sleep_chunk_s * 1e9))
             ),
+            late_wake_spin_ns=(
+                -1 if config.late_wake_spin_s is None else round(config.late_wake_spin_s * 1e9)
+            ),
+            late_wake_spin_max_ns=round(config.late_wake_spin_max_s * 1e9),
         )
 
     def _run(
@@ -765,8 +834,13 @@ class ControlLoop:
         margin_ns = timing.margin_ns
         chunk_ns = timing.chunk_ns
         prewait = self_paced and chunk_ns != NO_CHUNK_NS
+        spin_first_ns = timing.late_wake_spin_ns
+        spin_max_ns = timing.late_wake_spin_max_ns
+        spin_next_ns = spin_first_ns  # the stretch the next late wake spins for
 
         i = misses = late = skipped = run = longest = pending_skip = 0
+        late_wakes = spun_waits = 0
+        spin_until = perf()  # the schedule's waits before this time [ns] are spun whole
         phase = 0
         state: RobotState | None = None
         prev_release = -1
@@ -778,7 +852,18 @@ class ControlLoop:
             while True:
                 phase = 0
                 if scheduled:
-                    sleep_until(next_tick - margin_ns, chunk_ns)
+                    if next_tick < spin_until:
+                        spun_waits += 1
+                    elif sleep_until(next_tick - margin_ns, chunk_ns):
+                        woke = perf()
+                        if woke > next_tick:
+                            # the sleep overran the spin margin: the host took the vCPU away
+                            late_wakes += 1
+                            if spin_first_ns >= 0:
+                                if woke - spin_until > spin_max_ns:  # long asleep: start over
+                                    spin_next_ns = spin_first_ns
+                                spin_until = woke + spin_next_ns
+                                spin_next_ns = min(2 * spin_next_ns, spin_max_ns)
                     while perf() < next_tick:
                         pass
                 elif prewait and prev_release >= 0:
@@ -886,6 +971,8 @@ class ControlLoop:
             timeline.late = late
             timeline.skipped = skipped
             timeline.longest_run = longest
+            timeline.late_wakes = late_wakes
+            timeline.spun_waits = spun_waits
             timeline.elapsed_ns = t_end - origin if i else 0
 
     def _hold(self, timing: _Timing, outcome: _Outcome) -> None:
@@ -988,6 +1075,8 @@ class ControlLoop:
             realtime=status,
             warm_up_ns=self._warm_up_ns,
             plant_timed=splits_write(self.backend),
+            late_wakes=timeline.late_wakes,
+            spun_waits=timeline.spun_waits,
         )
 
 

@@ -57,8 +57,9 @@ class RunConfig:
         realtime_config: libfranka's RealtimeConfig: ``"ignore"`` or ``"enforce"``.
         max_duration_s: Hard stop of a run [s] of robot time (0 = the task's own bound).
         wait: How the loop waits for the next tick or state, one of
-            :data:`qpwipe.loop.WAIT_MODES` (:func:`qpwipe.loop.wait_settings`): ``"pieces"``
-            (short sleeps, the default), ``"one-sleep"`` or ``"spin"`` (a whole core).
+            :data:`qpwipe.loop.WAIT_MODES` (:func:`qpwipe.loop.wait_settings`): ``"adaptive"``
+            (short sleeps, spinning for a while after a sleep woke late; the default),
+            ``"pieces"`` (short sleeps), ``"one-sleep"`` or ``"spin"`` (a whole core).
     """
 
     controller: str = "qp"
@@ -66,7 +67,7 @@ class RunConfig:
     robot_ip: str = "127.0.0.1"
     realtime_config: str = "ignore"
     max_duration_s: float = 0.0
-    wait: str = "pieces"
+    wait: str = "adaptive"
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:

@@ -377,12 +377,11 @@ def run_wipe(
                 return fault_stop[0] > 200  # hold 200 ms, then end the run
             return False
 
-        sleep_chunk_s, spin_margin_s = wait_settings(scenario.run.wait)
         loop = ControlLoop(
             behaviour, backend,
             LoopConfig(realtime=realtime, capacity=capacity,
                        hygiene=hygiene if hygiene is not None else scenario.realtime,
-                       sleep_chunk_s=sleep_chunk_s, spin_margin_s=spin_margin_s),
+                       **wait_settings(scenario.run.wait)),
             on_cycle=hook,
         )
         try:
@@ -411,7 +410,7 @@ def run_wipe(
                 metrics["loop"] = {k: s[k] for k in ("compute_us", "work_us", "plant_us",
                                                      "plant_timed", "period_us", "misses",
                                                      "miss_fraction", "longest_miss_run",
-                                                     "realtime")
+                                                     "late_wakes", "spun_waits", "realtime")
                                    if k in s}
             metrics["targets_met"] = check_targets(metrics)
             if out is not None:

@@ -15,41 +15,53 @@ from qpwipe import bench
 from qpwipe.bench import loop_settings
 from qpwipe.cli.bench import main
 from qpwipe.errors import QpwipeValueError
+from qpwipe.loop import LoopConfig
 
 
 def test_settings_differ_in_what_they_name() -> None:
-    from qpwipe.loop import LoopConfig
     from qpwipe.realtime import RealtimeConfig
 
     settings = loop_settings()
-    assert list(settings) == ["default", "one-sleep", "sleep-100us", "spin", "spin-400us",
-                              "gc-on", "mlock", "rt-sched", "off", "host", "host-spin",
-                              "host-fixed", "host-fixed-spin"]
+    assert list(settings) == ["default", "pieces", "one-sleep", "sleep-100us", "spin",
+                              "spin-400us", "gc-on", "mlock", "rt-sched", "off", "host",
+                              "host-spin", "host-fixed", "host-fixed-spin", "host-fixed-adaptive"]
     default = settings["default"]
-    # "default" is what a LoopConfig() uses
+    # "default" is what a LoopConfig() uses: the adaptive waits
     assert default.hygiene == LoopConfig().hygiene == RealtimeConfig()
     assert default.sleep_chunk_s == LoopConfig().sleep_chunk_s is not None
     assert default.spin_margin_s == LoopConfig().spin_margin_s
+    assert default.late_wake_spin_s == LoopConfig().late_wake_spin_s is not None
+    # "pieces" is the default without the spinning after a late wake
+    pieces = settings["pieces"]
+    assert dataclasses.replace(pieces, late_wake_spin_s=default.late_wake_spin_s) == default
+    assert pieces.late_wake_spin_s is None
     assert settings["one-sleep"].hygiene == default.hygiene
     assert settings["one-sleep"].sleep_chunk_s is None
     assert settings["sleep-100us"].sleep_chunk_s == 100e-6 != default.sleep_chunk_s
     assert settings["spin"].spin_margin_s == 1.0 / LoopConfig().rate_hz
     assert settings["spin-400us"].spin_margin_s == 400e-6 > default.spin_margin_s
     assert settings["spin-400us"].sleep_chunk_s == default.sleep_chunk_s
+    # the other waits' variants are pieces' (always sleeping), the other hygienes default's
+    for name in ("one-sleep", "sleep-100us", "spin", "spin-400us", "off"):
+        assert settings[name].late_wake_spin_s is None, name
+    for name in ("gc-on", "mlock", "rt-sched"):
+        assert settings[name].late_wake_spin_s == default.late_wake_spin_s, name
     assert not settings["gc-on"].hygiene.disable_gc
     assert settings["mlock"].hygiene == RealtimeConfig(lock_memory=True)
     assert settings["rt-sched"].hygiene.fifo_priority == 80
     assert settings["off"].sleep_chunk_s is None and not settings["off"].hygiene.disable_gc
-    # the host baseline: default's schedule and hygiene, a fixed spin instead of the task
+    # the host baseline: pieces' schedule, waits and hygiene, a fixed spin instead of the task
     host = settings["host"]
-    assert (host.hygiene, host.sleep_chunk_s, host.spin_margin_s) == (
-        default.hygiene, default.sleep_chunk_s, default.spin_margin_s)
+    assert dataclasses.replace(host, host_work_s=None) == pieces
     assert host.host_work_s == 100e-6 == settings["host-spin"].host_work_s
     assert settings["host-spin"].spin_margin_s == settings["spin"].spin_margin_s
     # the fixed-work baselines: the same waits, work counted in calls instead of time
     for clock, fixed in (("host", "host-fixed"), ("host-spin", "host-fixed-spin")):
         assert dataclasses.replace(settings[fixed], host_fixed_work=False) == settings[clock]
         assert settings[fixed].host_fixed_work and not settings[clock].host_fixed_work
+    # and with default's waits
+    adaptive = settings["host-fixed-adaptive"]
+    assert dataclasses.replace(adaptive, host_work_s=None, host_fixed_work=False) == default
     task_settings = [s for name, s in settings.items() if not name.startswith("host")]
     assert all(s.host_work_s is None for s in task_settings)
 
@@ -85,6 +97,12 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
                                        "longest_miss_run", "all_met"}
         assert run["targets"]["work_max_us"]["value"] == run["work_us"]["max"]
     assert results["runs"]["one-sleep"]["sleep_chunk_s"] is None
+    assert results["runs"]["one-sleep"]["late_wake_spin_s"] is None
+    assert results["runs"]["default"]["late_wake_spin_s"] == LoopConfig().late_wake_spin_s
+    for name, run in results["runs"].items():  # the merged counts of the rounds
+        assert run["late_wakes"] >= 0 and run["spun_waits"] >= 0, name
+        if run["late_wake_spin_s"] is None:
+            assert run["spun_waits"] == 0, name
     host = results["runs"]["host"]
     assert host["host_work_s"] == 100e-6 and results["runs"]["default"]["host_work_s"] is None
     assert host["compute_us"]["p50"] >= 100.0  # each cycle's work spins 100 us at least
@@ -187,7 +205,6 @@ def test_franka_benchmark_through_the_stub(tmp_path: Path, capsys) -> None:
     assert main(["--backend", "franka", "--seconds", "3", "--configs", "default",
                  "--json", str(out)]) == 0
     run = json.loads(out.read_text())["runs"]["default"]
-    from qpwipe.loop import LoopConfig
 
     assert run["backend"] == "franka"
     assert run["loop"]["sleep_chunk_s"] == LoopConfig().sleep_chunk_s == 50e-6

@@ -573,6 +573,9 @@ def test_self_paced_backend_sets_the_rate(chunk_s: float | None) -> None:
     assert report.longest_miss_run >= 2  # lost states are ticks without a command
     assert np.array_equal(report.lateness_ns, report.work_ns - report.budget_ns)
     assert robot.finished == 1
+    # the adaptive waits are the loop's own schedule's: a robot's wait is its read
+    assert LoopConfig().late_wake_spin_s is not None
+    assert report.late_wakes == report.spun_waits == 0
 
 
 def _send_after(delay_s: float, signum: int) -> threading.Timer:
@@ -768,6 +771,11 @@ def test_bad_arguments_are_rejected(model: RobotModel, sim: RecordingSim) -> Non
         {"late_policy": "skip"},
         {"warm_up_steps": -1},
         {"warm_up_steps": 1.5},
+        {"late_wake_spin_s": -1.0},
+        {"late_wake_spin_s": 0.0},
+        {"late_wake_spin_s": float("nan")},
+        {"late_wake_spin_max_s": 0.0},
+        {"late_wake_spin_s": 3.0, "late_wake_spin_max_s": 2.0},
     ):
         with pytest.raises(QpwipeValueError):
             LoopConfig(**kwargs)
@@ -842,8 +850,83 @@ def test_wait_modes_name_the_bad_one() -> None:
     from qpwipe.loop import WAIT_MODES, wait_settings
 
     for mode in WAIT_MODES:
-        chunk, margin = wait_settings(mode)
-        LoopConfig(sleep_chunk_s=chunk, spin_margin_s=margin)  # each is a valid config
-    assert wait_settings("spin", rate_hz=500.0)[1] == 2e-3  # the whole period
+        LoopConfig(**wait_settings(mode))  # each is a valid config
+    assert wait_settings("spin", rate_hz=500.0)["spin_margin_s"] == 2e-3  # the whole period
+    assert WAIT_MODES[0] == "adaptive" and LoopConfig() == LoopConfig(**wait_settings("adaptive"))
     with pytest.raises(QpwipeValueError, match=r"wait mode must be one of .*'nap'"):
         wait_settings("nap")
+
+
+class LateSleeper:
+    """Stands in for the loop's ``sleep_until``: returns at once (the loop then spins to its tick),
+    as the real one would say, except on the calls numbered in ``late``, where it returns
+    ``late_by_ns`` after the deadline it was given: later than the loop's spin margin, a wake-up
+    past the tick, as when the host takes a sleeping vCPU away."""
+
+    def __init__(self, late: set[int], late_by_ns: int) -> None:
+        self.late = late
+        self.late_by_ns = late_by_ns
+        self.deadlines: list[int] = []
+
+    def __call__(self, deadline_ns: int, chunk_ns: int) -> bool:
+        call = len(self.deadlines)
+        self.deadlines.append(deadline_ns)
+        if call in self.late:
+            while time.perf_counter_ns() < deadline_ns + self.late_by_ns:
+                pass
+            return True
+        return time.perf_counter_ns() < deadline_ns
+
+
+@pytest.mark.parametrize("spin_s", [0.05, None])
+def test_a_late_wake_spins_the_next_waits(
+    model: RobotModel, sim: RecordingSim, monkeypatch: pytest.MonkeyPatch, spin_s: float | None
+) -> None:
+    """Three sleeps wake 300 µs past their ticks. With ``late_wake_spin_s`` 50 ms (at most
+    80 ms) the first spins the waits of the next 50 ms (no sleep called), the second, soon
+    after, 80 ms (doubled, capped), the third, after more than 80 ms of sleeping, 50 ms again;
+    in between the loop sleeps. Without, it sleeps on. Either way each late wake is counted."""
+    import qpwipe.loop as loop_module
+
+    margin_ns = round(LoopConfig().spin_margin_s * 1e9)
+    late_calls = [100, 110, 200]
+    sleeper = LateSleeper(set(late_calls), late_by_ns=margin_ns + 300_000)
+    monkeypatch.setattr(loop_module, "sleep_until", sleeper)
+    config = LoopConfig(late_wake_spin_s=spin_s, late_wake_spin_max_s=0.08)
+    report = ControlLoop(GravityPD(model), sim, config).run(max_cycles=500)
+    assert_consistent(report)
+    assert report.late_wakes == 3
+    assert report.start_ns[100] - 100 * MS >= 300_000  # the first late wake's cycle
+    # every wait but the spun ones called sleep_until once, for its own tick's deadline
+    assert len(sleeper.deadlines) == 500 - report.spun_waits
+    gaps = np.diff(sleeper.deadlines)
+    assert np.all(gaps % MS == 0)
+    spun = gaps // MS - 1  # the ticks between two calls were spun
+    if spin_s is None:
+        assert report.spun_waits == 0 and np.all(spun == 0)
+    else:
+        # each stretch ends 50.3 (80.3) ms after its late tick: 50 (80) ticks, more only if
+        # the host stalled the loop right at the wake
+        for call, ticks in zip(late_calls, (50, 80, 50), strict=True):
+            assert ticks <= spun[call] <= ticks + 20, (call, spun[call])
+        assert np.all(np.delete(spun, late_calls) == 0)
+        assert report.spun_waits == spun.sum()
+    summary = report.summary()
+    assert (summary["late_wakes"], summary["spun_waits"]) == (3, report.spun_waits)
+    merged = merge_reports([report, report])
+    assert (merged.late_wakes, merged.spun_waits) == (6, 2 * report.spun_waits)
+
+
+def test_a_cycle_that_overran_is_no_late_wake(
+    model: RobotModel, sim: RecordingSim, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A 3 ms controller stall makes the next cycles late, but no sleep woke late (their
+    deadlines had passed, nothing slept): the loop keeps sleeping."""
+    import qpwipe.loop as loop_module
+
+    sleeper = LateSleeper(set(), late_by_ns=0)
+    monkeypatch.setattr(loop_module, "sleep_until", sleeper)
+    report = ControlLoop(GravityPD(model, slow={50: 3e-3}), sim, LoopConfig()).run(max_cycles=150)
+    assert report.late_cycles >= 2 and report.missed[51]
+    assert report.late_wakes == report.spun_waits == 0
+    assert len(sleeper.deadlines) == 150

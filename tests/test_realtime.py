@@ -6,6 +6,7 @@ import gc
 import json
 import logging
 import os
+import time
 
 import pytest
 
@@ -16,10 +17,12 @@ from qpwipe.realtime import (
     GC_DISABLE,
     GC_FREEZE,
     LOCK_MEMORY,
+    NO_CHUNK_NS,
     SCHED_FIFO,
     RealtimeConfig,
     RealtimeError,
     realtime_section,
+    sleep_until,
 )
 
 
@@ -216,3 +219,13 @@ def test_bad_config_is_rejected(kwargs: dict[str, object]) -> None:
 
 def test_cpus_are_normalised() -> None:
     assert RealtimeConfig(cpus=[1, 0, 1]).cpus == frozenset({0, 1})
+
+
+@pytest.mark.parametrize("chunk_ns", [NO_CHUNK_NS, 50_000])
+def test_sleep_until_says_whether_it_slept(chunk_ns: int) -> None:
+    """It sleeps to a deadline ahead (never returning before it) and says so; a deadline that
+    has passed returns False at once."""
+    start = time.perf_counter_ns()
+    assert sleep_until(start + 300_000, chunk_ns) is True
+    assert time.perf_counter_ns() >= start + 300_000
+    assert sleep_until(time.perf_counter_ns() - 1, chunk_ns) is False

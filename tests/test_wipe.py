@@ -173,7 +173,7 @@ def test_the_realtime_section_sets_the_loops_hygiene(tmp_path) -> None:
     assert result.metrics["sim_time_s"] == pytest.approx(0.3, abs=0.01)
 
 
-@pytest.mark.parametrize("mode", ["spin", "one-sleep"])
+@pytest.mark.parametrize("mode", ["spin", "one-sleep", "pieces", "adaptive"])
 def test_the_wait_mode_reaches_the_loop(mode, tmp_path, monkeypatch, capsys) -> None:
     """``--wait`` (``[run] wait``) sets how the job's loop waits; the run is paced at 1 kHz."""
     import qpwipe.wipe as wipe_module
@@ -192,13 +192,24 @@ def test_the_wait_mode_reaches_the_loop(mode, tmp_path, monkeypatch, capsys) -> 
     assert cli_main(["wipe", "--realtime", "--wait", mode, "--config", str(config),
                      "--no-figures", "--out", str(tmp_path / "o")]) in (0, 1)
     (loop_config,) = configs
-    assert (loop_config.sleep_chunk_s, loop_config.spin_margin_s) == wait_settings(mode)
+    assert {name: getattr(loop_config, name) for name in wait_settings(mode)} == wait_settings(mode)
     assert loop_config.realtime
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert metrics["wait"] == mode and metrics["realtime"] is True
+    # the job's paced loop counts the sleeps that woke past their tick; only adaptive spins
+    assert metrics["loop"]["late_wakes"] >= 0
+    if loop_config.late_wake_spin_s is None:
+        assert metrics["loop"]["spun_waits"] == 0
+    if mode == "spin":  # never sleeps, so no sleep can wake late
+        assert metrics["loop"]["late_wakes"] == 0
     assert metrics["loop"]["compute_us"]["p50"] > 0.0
     # MuJoCo's step is timed apart from the cycle's work
     assert metrics["loop"]["plant_timed"] is True and metrics["loop"]["plant_us"]["p50"] > 0.0
     assert metrics["loop"]["work_us"]["p50"] >= metrics["loop"]["compute_us"]["p50"]
-    assert wait_settings("pieces") == (LoopConfig().sleep_chunk_s, LoopConfig().spin_margin_s)
-    assert wait_settings("spin")[1] == 1e-3 and wait_settings("one-sleep")[0] is None
+    default = LoopConfig()
+    assert wait_settings("adaptive") == {"sleep_chunk_s": default.sleep_chunk_s,
+                                         "spin_margin_s": default.spin_margin_s,
+                                         "late_wake_spin_s": default.late_wake_spin_s}
+    assert wait_settings("pieces") == {**wait_settings("adaptive"), "late_wake_spin_s": None}
+    assert wait_settings("spin")["spin_margin_s"] == 1e-3
+    assert wait_settings("one-sleep")["sleep_chunk_s"] is None

@@ -86,8 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     wipe.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
     wipe.add_argument("--realtime", action="store_true", help="pace the simulation at 1 kHz")
     wipe.add_argument("--wait", choices=list(WAIT_MODES), default=None,
-                      help="how the loop waits for each tick: short sleeps (pieces, the "
-                           "default), one sleep, or spin (lowest latency, costs a core)")
+                      help="how the loop waits for each tick: short sleeps, spun whole "
+                           "for a while (2 s, doubling) after a sleep woke late (adaptive, "
+                           "the default); short sleeps (pieces); one sleep; or spin (lowest "
+                           "latency, costs a core)")
     wipe.add_argument("--print-config", action="store_true", help="print the default scenario")
     wipe.add_argument("--controller", choices=["qp", "impedance"], default=None)
     wipe.add_argument("--stiffness", type=float, default=None,

@@ -43,6 +43,11 @@ def print_summary(name: str, s: dict[str, Any]) -> None:
     refused = s["realtime"].get("refused", {})
     print(f"  hygiene applied {sorted(applied)} refused {refused or '{}'}; sleeps in pieces "
           f"of {s.get('sleep_chunk_s')} s")
+    if s.get("pacing") == "schedule":
+        first, most = s.get("late_wake_spin_s"), s.get("late_wake_spin_max_s")
+        spins = "never" if first is None else f"from {first:g} s, doubling up to {most:g} s"
+        print(f"  late wakes {s.get('late_wakes', 0)}, waits spun after them "
+              f"{s.get('spun_waits', 0)} ({spins})")
     first = s.get("first_cycle_work_us")
     if first and all(v is not None for v in first):
         print(f"  first cycle work {' '.join(f'{v:.0f}' for v in first)} us (warm-up "
