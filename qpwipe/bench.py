@@ -9,10 +9,11 @@ compute latency of ``Controller.step`` (p50/p90/p99/p99.9/max), deadline misses 
 fraction) and the longest run of consecutive misses (the robot stops after 20). Settings:
 
 * ``default``: what ``LoopConfig()`` and ``qpwipe wipe --realtime`` use: the garbage
-  collector disabled and frozen, the wait before each tick slept in pieces of at most
-  50 µs (``LoopConfig.sleep_chunk_s``) to 200 µs before it, then spun; after a sleep that woke
-  past its tick, the waits of the next 2 s spun whole (``LoopConfig.late_wake_spin_s``; the
-  ``"adaptive"`` wait mode, the default since the night of 2026-12-16);
+  collector disabled and frozen, the wait before each tick slept (in pieces of at most 50 µs,
+  ``LoopConfig.sleep_chunk_s``) until 200 µs before the tick, then spun; after a sleep that
+  woke past its tick, the waits of the next 2 s spun whole, doubling at each further late wake
+  up to 60 s (``LoopConfig.late_wake_spin_s``, ``late_wake_spin_max_s``; the ``"adaptive"``
+  wait mode, the default since the night of 2026-12-16);
 * ``pieces``: as ``default``, but always sleeping (the default until then);
 * ``one-sleep``: as ``pieces``, but the wait slept in one piece;
 * ``sleep-100us``: as ``pieces``, but in pieces of at most 100 µs (the default until
@@ -435,7 +436,10 @@ def run_settings(
         summary["sleep_chunk_s"] = settings[name].sleep_chunk_s
         summary["spin_margin_s"] = settings[name].spin_margin_s
         summary["late_wake_spin_s"] = settings[name].late_wake_spin_s
-        summary["late_wake_spin_max_s"] = LoopConfig().late_wake_spin_max_s
+        summary["late_wake_spin_max_s"] = (
+            None if settings[name].late_wake_spin_s is None
+            else _loop_config(seconds, settings[name]).late_wake_spin_max_s
+        )
         summary["phases_at_end"] = [run.phase_at_end for run in runs[name]]
         summary["solver_failures"] = sum(run.solver_failures for run in runs[name])
         summary["numpy_add7_ns"] = gauges[name]

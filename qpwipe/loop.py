@@ -355,9 +355,10 @@ class LoopReport:
             overhead.
         late_wakes: Waits of the loop's own schedule whose sleep ended after the tick (the
             wake-up came later than ``LoopConfig.spin_margin_s`` allowed for; the cycle started
-            late).
-        spun_waits: Waits of the loop's own schedule spun whole, without sleeping, because of
-            a late wake before them (``LoopConfig.late_wake_spin_s``).
+            after its tick).
+        spun_waits: Waits of the loop's own schedule not slept because of a late wake before
+            them (``LoopConfig.late_wake_spin_s``): spun whole, or, for a tick already past
+            (catching up), not waited at all.
     """
 
     start_ns: NDArray[np.int64]
@@ -750,7 +751,8 @@ class ControlLoop:
                 else max(1, round(config.sleep_chunk_s * 1e9))
             ),
             late_wake_spin_ns=(
-                -1 if config.late_wake_spin_s is None else round(config.late_wake_spin_s * 1e9)
+                -1 if config.late_wake_spin_s is None
+                else max(1, round(config.late_wake_spin_s * 1e9))
             ),
             late_wake_spin_max_ns=round(config.late_wake_spin_max_s * 1e9),
         )
@@ -984,6 +986,7 @@ class ControlLoop:
             outcome.phase = 0
             if timing.pacing is Pacing.SCHEDULE:
                 outcome.next_tick = max(outcome.next_tick + timing.period_ns, perf())
+                # slept as configured even after a late wake: a stop is a few cycles only
                 _wait_until(outcome.next_tick, timing.margin_ns, timing.chunk_ns)
             outcome.phase = 1
             outcome.state = backend.read()

@@ -100,7 +100,7 @@ def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
     assert results["runs"]["one-sleep"]["late_wake_spin_s"] is None
     assert results["runs"]["default"]["late_wake_spin_s"] == LoopConfig().late_wake_spin_s
     for name, run in results["runs"].items():  # the merged counts of the rounds
-        assert run["late_wakes"] >= 0 and run["spun_waits"] >= 0, name
+        assert run["late_wakes"] >= 0 and run["spun_waits"] >= 0, name  # present; host-dependent
         if run["late_wake_spin_s"] is None:
             assert run["spun_waits"] == 0, name
     host = results["runs"]["host"]

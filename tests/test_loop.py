@@ -573,9 +573,6 @@ def test_self_paced_backend_sets_the_rate(chunk_s: float | None) -> None:
     assert report.longest_miss_run >= 2  # lost states are ticks without a command
     assert np.array_equal(report.lateness_ns, report.work_ns - report.budget_ns)
     assert robot.finished == 1
-    # the adaptive waits are the loop's own schedule's: a robot's wait is its read
-    assert LoopConfig().late_wake_spin_s is not None
-    assert report.late_wakes == report.spun_waits == 0
 
 
 def _send_after(delay_s: float, signum: int) -> threading.Timer:
@@ -861,7 +858,9 @@ class LateSleeper:
     """Stands in for the loop's ``sleep_until``: returns at once (the loop then spins to its tick),
     as the real one would say, except on the calls numbered in ``late``, where it returns
     ``late_by_ns`` after the deadline it was given: later than the loop's spin margin, a wake-up
-    past the tick, as when the host takes a sleeping vCPU away."""
+    past the tick, as when the host takes a sleeping vCPU away. (Only a host stall of over
+    200 µs between an on-time return and the loop's next clock read, a window of about 0.1 µs
+    a call, could add a late wake of its own.)"""
 
     def __init__(self, late: set[int], late_by_ns: int) -> None:
         self.late = late
@@ -883,8 +882,9 @@ def test_a_late_wake_spins_the_next_waits(
     model: RobotModel, sim: RecordingSim, monkeypatch: pytest.MonkeyPatch, spin_s: float | None
 ) -> None:
     """Three sleeps wake 300 µs past their ticks. With ``late_wake_spin_s`` 50 ms (at most
-    80 ms) the first spins the waits of the next 50 ms (no sleep called), the second, soon
-    after, 80 ms (doubled, capped), the third, after more than 80 ms of sleeping, 50 ms again;
+    70 ms) the first spins the waits of the next 50 ms (no sleep called), the second, soon
+    after, 70 ms (doubled to 100, capped), the third, after more than 70 ms of sleeping
+    (90 ms), 50 ms again;
     in between the loop sleeps. Without, it sleeps on. Either way each late wake is counted."""
     import qpwipe.loop as loop_module
 
@@ -892,7 +892,7 @@ def test_a_late_wake_spins_the_next_waits(
     late_calls = [100, 110, 200]
     sleeper = LateSleeper(set(late_calls), late_by_ns=margin_ns + 300_000)
     monkeypatch.setattr(loop_module, "sleep_until", sleeper)
-    config = LoopConfig(late_wake_spin_s=spin_s, late_wake_spin_max_s=0.08)
+    config = LoopConfig(late_wake_spin_s=spin_s, late_wake_spin_max_s=0.07)
     report = ControlLoop(GravityPD(model), sim, config).run(max_cycles=500)
     assert_consistent(report)
     assert report.late_wakes == 3
@@ -905,10 +905,10 @@ def test_a_late_wake_spins_the_next_waits(
     if spin_s is None:
         assert report.spun_waits == 0 and np.all(spun == 0)
     else:
-        # each stretch ends 50.3 (80.3) ms after its late tick: 50 (80) ticks, more only if
-        # the host stalled the loop right at the wake
-        for call, ticks in zip(late_calls, (50, 80, 50), strict=True):
-            assert ticks <= spun[call] <= ticks + 20, (call, spun[call])
+        # each stretch ends 50.3 (70.3) ms after its late tick: 50 (70) ticks, more only if
+        # the host stalled the loop right at the wake (uncapped, the second would be 100)
+        for call, ticks in zip(late_calls, (50, 70, 50), strict=True):
+            assert ticks <= spun[call] <= ticks + 15, (call, spun[call])
         assert np.all(np.delete(spun, late_calls) == 0)
         assert report.spun_waits == spun.sum()
     summary = report.summary()
@@ -930,3 +930,19 @@ def test_a_cycle_that_overran_is_no_late_wake(
     assert report.late_cycles >= 2 and report.missed[51]
     assert report.late_wakes == report.spun_waits == 0
     assert len(sleeper.deadlines) == 150
+
+
+def test_a_robots_waits_are_not_adaptive(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The adaptive waits are the loop's own schedule's: with a robot, even a sleep before
+    every state that wakes late is no late wake, and the loop keeps sleeping before each."""
+    import qpwipe.loop as loop_module
+
+    assert LoopConfig().late_wake_spin_s is not None
+    sleeper = LateSleeper(set(range(200)), late_by_ns=round(LoopConfig().spin_margin_s * 1e9)
+                          + 300_000)
+    monkeypatch.setattr(loop_module, "sleep_until", sleeper)
+    robot = FakeRobot()
+    report = ControlLoop(Trivial(), robot, LoopConfig()).run(max_cycles=100)
+    assert report.cycles == 100 and robot.protocol_errors == 0
+    assert report.late_wakes == report.spun_waits == 0
+    assert len(sleeper.deadlines) == 99  # before every state but the first

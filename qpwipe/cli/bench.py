@@ -45,7 +45,8 @@ def print_summary(name: str, s: dict[str, Any]) -> None:
           f"of {s.get('sleep_chunk_s')} s")
     if s.get("pacing") == "schedule":
         first, most = s.get("late_wake_spin_s"), s.get("late_wake_spin_max_s")
-        spins = "never" if first is None else f"from {first:g} s, doubling up to {most:g} s"
+        spins = ("never" if first is None
+                 else f"from {first:g} s, doubling up to {most or first:g} s")
         print(f"  late wakes {s.get('late_wakes', 0)}, waits spun after them "
               f"{s.get('spun_waits', 0)} ({spins})")
     first = s.get("first_cycle_work_us")
