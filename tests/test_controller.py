@@ -279,7 +279,7 @@ def test_fused_assembly_equals_the_generic_task_path(robot) -> None:
         for ctrl in (a, b):
             ctrl.set_task_weight("tracking", 2.5)
             ctrl.set_task_weight("posture", 0.01)
-            ctrl.set_task_weight("force", 0.7)
+            ctrl.set_task_weight("force", 0.7 if i % 4 < 2 else 0.0)
             ctrl.tracking.set_reference(pose.translation + 0.01, rng.normal(size=3) * 0 + 0.1,
                                         rotation=pose.rotation)
             if i % 2:
@@ -292,6 +292,46 @@ def test_fused_assembly_equals_the_generic_task_path(robot) -> None:
         for name in ("H", "g", "C", "l", "u", "lb", "ub"):
             np.testing.assert_allclose(getattr(fused, name), getattr(generic, name),
                                        rtol=1e-10, atol=1e-9, err_msg=name)
+
+
+@pytest.mark.parametrize("how", ["config", "set_task_weight"])
+def test_force_weight_zero_drops_the_force_row_and_keeps_the_normal_row(robot, how) -> None:
+    """In contact, a force weight of 0 removes the row ``f_n = f_ref`` and nothing else: the
+    normal-motion row has its own weight ``normal_weight`` and still damps the normal axis that
+    tracking released. H changes by -w_f on f_n's diagonal only, g by w_f f_ref on f_n only;
+    the normal row is ``normal_weight (n^T J_lin)^T (n^T J_lin)`` with Pinocchio's Jacobian."""
+    q = robot.q_home + 0.05
+    pose = robot.tool_pose(q)
+    board = pin.exp3(np.array([0.1, -0.2, 0.3]))
+    normal = board[:, 2]
+    f_ext = np.concatenate([-7.0 * normal, np.zeros(3)])
+    state = RobotState.from_values(q, np.full(7, 0.1), f_ext)
+
+    def stepped(force_weight: float, normal_weight: float = 1.0) -> Controller:
+        if how == "config":
+            cfg = ControllerConfig(force_weight=force_weight, normal_weight=normal_weight)
+            ctrl = Controller(robot, cfg)
+        else:
+            ctrl = Controller(robot, ControllerConfig(normal_weight=normal_weight))
+            ctrl.set_task_weight("force", force_weight)
+        ctrl.tracking.set_reference(pose.translation, rotation=pose.rotation)
+        ctrl.enter_contact(board, 8.0)
+        ctrl.step(state)
+        return ctrl
+
+    full, zero, neither = stepped(0.6), stepped(0.0), stepped(0.0, normal_weight=0.0)
+    expected_dH = np.zeros((8, 8))
+    expected_dH[7, 7] = -0.6
+    np.testing.assert_allclose(zero.problem.H - full.problem.H, expected_dH, rtol=0, atol=1e-12)
+    expected_dg = np.zeros(8)
+    expected_dg[7] = 0.6 * full.force.reference_force_n
+    np.testing.assert_allclose(zero.problem.g - full.problem.g, expected_dg, rtol=0, atol=1e-9)
+    model, data = robot.model, robot.model.createData()
+    J = pin.computeFrameJacobian(model, data, q, robot.tool_frame_id, pin.LOCAL_WORLD_ALIGNED)
+    nJ = normal @ J[:3]
+    np.testing.assert_allclose(zero.problem.H[:7, :7] - neither.problem.H[:7, :7],
+                               np.outer(nJ, nJ), rtol=0, atol=1e-9)
+    assert np.abs(np.outer(nJ, nJ)).max() > 0.1  # the row is not negligible
 
 
 def test_vectorised_bounds_match_a_scalar_reference() -> None:

@@ -680,7 +680,10 @@ class Controller(Packed):
         problem = QPProblem(N_VARIABLES, N_DDQ)
         problem.clear_cost()
         for task in self.tasks.values():
-            if task.weight > 0.0:
+            if task is self.force:
+                A, b = task.compute_qp_objective(self.terms, state, self.dt)
+                problem.add_least_squares(A, b, self.force.objective_weight)
+            elif task.weight > 0.0:
                 A, b = task.compute_qp_objective(self.terms, state, self.dt)
                 problem.add_least_squares(A, b, task.weight)
         self._fill_constraints(state, problem)

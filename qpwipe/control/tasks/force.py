@@ -194,16 +194,28 @@ class NormalForceTask(Task):
             b[:] = 0.0
             return Objective(A, b)
         A[0, :] = 0.0
-        A[0, FORCE_INDEX] = 1.0
-        b[0] = f_ref
-        # Normal row, scaled so that its weight relative to the force row is normal_weight.
-        scale = math.sqrt(self.normal_weight / self.weight) if self.weight > 0.0 else 0.0
+        b[0] = 0.0
+        if self.weight > 0.0:
+            A[0, FORCE_INDEX] = 1.0
+            b[0] = f_ref
+            # Normal row, scaled so that its weight relative to the force row is normal_weight.
+            scale = math.sqrt(self.normal_weight / self.weight)
+        else:
+            # The force row is off; the normal row keeps its own weight (the objective is
+            # then added with weight 1, see objective_weight).
+            scale = math.sqrt(self.normal_weight)
         row = self._row
         target = self.fill_normal_row(terms, row)
         np.multiply(row, scale, out=A[1, :N_DDQ])
         A[1, FORCE_INDEX] = 0.0
         b[1] = scale * target
         return Objective(A, b)
+
+    @property
+    def objective_weight(self) -> float:
+        """The weight :meth:`compute_qp_objective`'s rows are added with: the task weight, or 1
+        when it is 0 (the normal row, whose weight is ``normal_weight``, stays)."""
+        return self.weight if self.weight > 0.0 else 1.0
 
     def reset(self) -> None:
         """Clear the force integrator."""
