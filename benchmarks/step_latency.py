@@ -7,7 +7,11 @@ that machine noise hits all of them alike:
 * ``qpsolvers-proxqp``: the same QP through ``qpsolvers.solve_problem(..., solver="proxqp")``;
 * ``init-every-cycle``: proxsuite with ``init()`` on every cycle and no warm start (how TSID's
   proxsuite wrapper uses it);
-* ``impedance``: the closed-form Cartesian impedance law of franka_ros (the seed's controller).
+* ``impedance``: the closed-form Cartesian impedance law of franka_ros (the seed's controller);
+* ``qpwipe+compiled-row`` and ``qpwipe+python-row``: the shipped controller with one more task
+  of one row (a damping of joint 4, :class:`ElbowDamping`), whose law is compiled (it runs on
+  the built-ins' path) or Python (``compute_jacobian``/``compute_target``): what a task of
+  your own adds to the step.
 
 The plant is a Pinocchio forward-dynamics Panda whose pad presses on a board (a stiff spring
 with regularised Coulomb friction, mu = 0.5) while the controller wipes the seed's circle at
@@ -17,8 +21,9 @@ Usage::
 
     python benchmarks/step_latency.py [--cycles 20000] [--block 500] [--json PATH]
 
-Prints a table (µs) and, for ``qpwipe``, where the time goes (dynamics terms, QP build, solve,
-rest), and writes everything as JSON. Never asserts a timing.
+Prints a table (µs), for ``qpwipe`` where the time goes (dynamics terms, QP build, solve,
+rest), and what the one-row task adds to the median step; writes everything as JSON. Never
+asserts a timing.
 """
 
 from __future__ import annotations
@@ -33,14 +38,18 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from qpwipe._compiled import Layout
 from qpwipe.apps.files import write_json
 from qpwipe.apps.machine import machine_info
 from qpwipe.backends.pinocchio_sim import PinocchioBackend
 from qpwipe.baselines.impedance import ImpedanceConfig, ImpedanceController
+from qpwipe.control._jit import compiled
 from qpwipe.control.controller import Controller
+from qpwipe.control.parameters import Scalar, offsets
 from qpwipe.control.solver import ProxQPSolver, QpsolversSolver, SolverSettings
-from qpwipe.control.tasks import N_DDQ, N_VARIABLES
+from qpwipe.control.tasks import N_DDQ, N_VARIABLES, ROWS_SIGNATURE, TASK_FIELDS, Task
 from qpwipe.motion import CircularPath, PathTrajectory, TrapezoidalProfile
+from qpwipe.robot.dynamics import DynamicsTerms
 from qpwipe.robot.model import RobotModel
 from qpwipe.robot.state import RobotState
 
@@ -64,6 +73,54 @@ def board_wrench(tool: pin.SE3, twist: np.ndarray) -> np.ndarray:
     return wrench
 
 
+ELBOW = Layout(*TASK_FIELDS, ("kd", ()))
+_E = offsets(ELBOW)
+
+
+@compiled(ROWS_SIGNATURE)
+def elbow_rows(
+    buffer: np.ndarray, terms: np.ndarray, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
+    dt: float, A: np.ndarray, b: np.ndarray, w: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """One row: ``ddq_4 = -kd dq_4``."""
+    for k in range(A.shape[1]):
+        A[0, k] = 0.0
+    A[0, 3] = 1.0
+    b[0] = -buffer[_E.kd] * dq[3]
+    w[0] = buffer[_E.weight]
+
+
+class ElbowDamping(Task):
+    """A one-row task of one's own with a compiled law: damp joint 4 [1/s], small weight."""
+
+    layout = ELBOW
+    rows_function = elbow_rows
+    kd = Scalar("Damping of joint 4 [1/s].", minimum=0.0)
+
+    def __init__(self, weight: float = 1e-4, kd: float = 5.0) -> None:
+        super().__init__("elbow", weight, rows=1)
+        self.kd = kd
+
+
+class PythonElbowDamping(ElbowDamping):
+    """The same row on the Python path."""
+
+    rows_function = None
+
+    def __init__(self, weight: float = 1e-4, kd: float = 5.0) -> None:
+        super().__init__(weight, kd)
+        self._jacobian = np.zeros((1, N_VARIABLES))
+        self._jacobian[0, 3] = 1.0
+        self._target = np.zeros(1)
+
+    def compute_jacobian(self, terms: DynamicsTerms, state: RobotState) -> np.ndarray:
+        return self._jacobian
+
+    def compute_target(self, terms: DynamicsTerms, state: RobotState, dt: float) -> np.ndarray:
+        self._target[0] = -self.kd * state.dq[3]
+        return self._target
+
+
 @dataclass
 class Variant:
     """One controller on its own plant, with its timing record."""
@@ -80,15 +137,16 @@ class Variant:
 def make_variants(robot: RobotModel, q0: np.ndarray, rotation: np.ndarray) -> list[Variant]:
     variants: list[Variant] = []
 
-    def qp_variant(name: str, solver: object | None) -> Variant:
-        ctrl = Controller(robot, solver=solver)  # type: ignore[arg-type]
+    def qp_variant(name: str, solver: object | None, tasks: tuple[Task, ...] = ()) -> Variant:
+        ctrl = Controller(robot, solver=solver, tasks=tasks)  # type: ignore[arg-type]
         ctrl.enter_contact(np.eye(3), FORCE_N)
-        ctrl.tracking.R_ref[:] = rotation
+        reference = ctrl.tracking.reference
+        reference.rotation[:] = rotation
 
         def set_ref(p: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
-            np.copyto(ctrl.tracking.p_ref, p)
-            np.copyto(ctrl.tracking.v_ref, v)
-            np.copyto(ctrl.tracking.a_ref, a)
+            np.copyto(reference.position, p)
+            np.copyto(reference.velocity, v)
+            np.copyto(reference.acceleration, a)
 
         plant = PinocchioBackend(robot, environment=board_wrench, substeps=4)
         plant.reset(q0)
@@ -111,6 +169,8 @@ def make_variants(robot: RobotModel, q0: np.ndarray, rotation: np.ndarray) -> li
     plant = PinocchioBackend(robot, environment=board_wrench, substeps=4)
     plant.reset(q0)
     variants.append(Variant("impedance", imp.step, set_imp, plant, imp))
+    variants.append(qp_variant("qpwipe+compiled-row", None, (ElbowDamping(),)))
+    variants.append(qp_variant("qpwipe+python-row", None, (PythonElbowDamping(),)))
     return variants
 
 
@@ -193,6 +253,11 @@ def run(cycles: int, block: int, warmup: int) -> dict[str, object]:
                 "rest": float(np.median(rest)),
             }
         results["variants"][var.name] = stats  # type: ignore[index]
+    p50 = {name: s["p50"] for name, s in results["variants"].items()}  # type: ignore[attr-defined]
+    results["one_row_task_adds_p50_us"] = {
+        "compiled": p50["qpwipe+compiled-row"] - p50["qpwipe"],
+        "python": p50["qpwipe+python-row"] - p50["qpwipe"],
+    }
     final = states["qpwipe"]
     results["qpwipe_final_force_n"] = float(-final.f_ext[2])
     return results
@@ -212,6 +277,10 @@ def print_table(results: dict[str, object]) -> None:
     if b:
         print("qpwipe step, median breakdown (µs): " +
               ", ".join(f"{k} {v:.1f}" for k, v in b.items()))
+    added = results["one_row_task_adds_p50_us"]
+    assert isinstance(added, dict)
+    print(f"a one-row task of one's own adds to the median step: {added['compiled']:.1f} µs "
+          f"(compiled law), {added['python']:.1f} µs (Python)")
     print(f"machine: {results['machine']}")
 
 

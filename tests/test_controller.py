@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from qpwipe.backends.pinocchio_sim import PinocchioBackend
 from qpwipe.control.controller import Controller, ControllerConfig
+from qpwipe.control.reference import PoseReference
 from qpwipe.control.solver import SolveStatus
 from qpwipe.errors import InvalidStateError, QpwipeValueError, TaskNotFound
 from qpwipe.robot.state import RobotState
 from tests.conftest import random_configuration
+from tests.test_tasks import ElbowDamping, PythonElbowDamping
 
 DT = 1e-3
 
@@ -83,9 +83,7 @@ def test_equation_of_motion_and_limits_hold_over_10000_random_states(robot) -> N
         if in_contact:
             n = R_board[:, 2]
             # measured friction along the reference's in-plane direction, capped at mu_max f_n
-            # (the controller was reset: its wrench filter starts at this f_ext, so the
-            # coefficient times the latest pressing force is the measured friction)
-            v_ref = ctrl.tracking.v_ref
+            v_ref = ctrl.tracking.reference.velocity
             v_plane = v_ref - (n @ v_ref) * n
             friction = np.zeros(3)
             if np.linalg.norm(v_plane) >= ctrl.config.sliding_speed_m_s:
@@ -147,7 +145,8 @@ def test_free_space_circle_converges_below_a_millimetre(robot) -> None:
     for _ in range(5000):
         prev = ctrl.command.tau_without_gravity.copy()
         p, v, a = _circle_reference(state.t, start, 0.1, 3.0)
-        ctrl.tracking.p_ref[:], ctrl.tracking.v_ref[:], ctrl.tracking.a_ref[:] = p, v, a
+        ref = ctrl.tracking.reference
+        ref.position[:], ref.velocity[:], ref.acceleration[:] = p, v, a
         ctrl.step(state)
         assert ctrl.diagnostics.status is SolveStatus.SOLVED
         _check_limits(ctrl, state, prev)
@@ -180,11 +179,11 @@ def test_force_task_reaches_the_asked_force_on_a_spring_wall(robot) -> None:
     for _ in range(3000):
         prev = ctrl.command.tau_without_gravity.copy()
         if not in_contact:
-            ctrl.tracking.p_ref[2] -= 0.02 * DT  # 2 cm/s toward the wall
-            ctrl.tracking.v_ref[2] = -0.02
+            ctrl.tracking.reference.position[2] -= 0.02 * DT  # 2 cm/s toward the wall
+            ctrl.tracking.reference.velocity[2] = -0.02
             if -state.f_ext[2] > 5.0:
                 in_contact = True
-                ctrl.tracking.v_ref[:] = 0.0
+                ctrl.tracking.reference.velocity[:] = 0.0
                 ctrl.enter_contact(np.eye(3), 12.0)
         ctrl.step(state)
         _check_limits(ctrl, state, prev)
@@ -267,33 +266,6 @@ def test_torque_convention_of_the_command(robot) -> None:
     assert not cmd.safe
 
 
-def test_fused_assembly_equals_the_generic_task_path(robot) -> None:
-    """step's fused QP assembly builds exactly the H, g, C, l, u, lb, ub of the tasks' generic
-    ``compute_qp_objective`` path, in and out of contact, with non-unit weights."""
-    rng = np.random.default_rng(8)
-    for i in range(30):
-        q = random_configuration(robot, rng, margin=0.1)
-        state = RobotState.from_values(q, rng.uniform(-1, 1, 7), rng.normal(size=6) * 4)
-        pose = robot.tool_pose(q)
-        a, b = Controller(robot), Controller(robot)
-        for ctrl in (a, b):
-            ctrl.set_task_weight("tracking", 2.5)
-            ctrl.set_task_weight("posture", 0.01)
-            ctrl.set_task_weight("force", 0.7 if i % 4 < 2 else 0.0)
-            ctrl.tracking.set_reference(pose.translation + 0.01, rng.normal(size=3) * 0 + 0.1,
-                                        rotation=pose.rotation)
-            if i % 2:
-                ctrl.enter_contact(pin.exp3(np.array([0.1, -0.2, 0.3])), 8.0)
-        generic = b.build_problem_generic(state)
-        a.check_state(state)
-        a.terms.update(state.q, state.dq)
-        a._build(state)
-        fused = a.problem
-        for name in ("H", "g", "C", "l", "u", "lb", "ub"):
-            np.testing.assert_allclose(getattr(fused, name), getattr(generic, name),
-                                       rtol=1e-10, atol=1e-9, err_msg=name)
-
-
 @pytest.mark.parametrize("how", ["config", "set_task_weight"])
 def test_force_weight_zero_drops_the_force_row_and_keeps_the_normal_row(robot, how) -> None:
     """In contact, a force weight of 0 removes the row ``f_n = f_ref`` and nothing else: the
@@ -334,30 +306,6 @@ def test_force_weight_zero_drops_the_force_row_and_keeps_the_normal_row(robot, h
     assert np.abs(np.outer(nJ, nJ)).max() > 0.1  # the row is not negligible
 
 
-def test_vectorised_bounds_match_a_scalar_reference() -> None:
-    from qpwipe.control.constraints import JointAccelerationBounds
-    from qpwipe.robot.limits import PANDA_LIMITS as L
-
-    bounds = JointAccelerationBounds(L, DT, position_margin_rad=0.02, velocity_margin=0.05,
-                                     braking_fraction=0.5)
-    rng = np.random.default_rng(4)
-    for _ in range(200):
-        q = rng.uniform(L.q_min - 0.01, L.q_max + 0.01)
-        dq = rng.uniform(-1, 1, 7) * L.dq_max
-        lo, up = bounds.update(q, dq)
-        for j in range(7):
-            qmax, qmin = L.q_max[j] - 0.02, L.q_min[j] + 0.02
-            vmax, ab = L.dq_max[j] * 0.95, L.ddq_max[j] * 0.5
-            d_up = qmax - q[j] - dq[j] * DT
-            u = min((vmax - dq[j]) / DT, 2 * d_up / DT**2,
-                    (np.sqrt(2 * ab * max(d_up, 0.0)) - dq[j]) / DT)
-            d_lo = q[j] + dq[j] * DT - qmin
-            lw = max((-vmax - dq[j]) / DT, -2 * d_lo / DT**2,
-                     (-np.sqrt(2 * ab * max(d_lo, 0.0)) - dq[j]) / DT)
-            assert up[j] == pytest.approx(u, rel=1e-9, abs=1e-6)
-            assert lo[j] == pytest.approx(min(lw, u), rel=1e-9, abs=1e-6)
-
-
 def test_warm_up_leaves_the_controller_as_it_was(robot) -> None:
     """A controller warmed up before its first step, and again halfway through a contact
     (integrators and the wrench filter running), answers every state as one never warmed up."""
@@ -378,23 +326,23 @@ def test_warm_up_leaves_the_controller_as_it_was(robot) -> None:
         ctrl.tracking.set_reference(pose.translation, rotation=pose.rotation)
     warmed.warm_up(state)
     assert warmed.diagnostics.cycle == 0 and warmed.diagnostics.status is SolveStatus.NOT_RUN
-    assert not warmed.tracking._integral.any() and warmed.force._integral == 0.0
+    assert not warmed.tracking.integral.any() and warmed.force.integral == 0.0
     np.testing.assert_array_equal(warmed.tau_d_prev, 0.0)
     np.testing.assert_array_equal(warmed.command.tau_total, 0.0)
     worst = 0.0
     for k in range(1200):
         for ctrl in (plain, warmed):
             if k < 300:
-                ctrl.tracking.p_ref[2] -= 0.02 * DT
-                ctrl.tracking.v_ref[2] = -0.02
+                ctrl.tracking.reference.position[2] -= 0.02 * DT
+                ctrl.tracking.reference.velocity[2] = -0.02
             elif k == 300:
-                ctrl.tracking.v_ref[:] = 0.0
+                ctrl.tracking.reference.velocity[:] = 0.0
                 ctrl.enter_contact(np.eye(3), 8.0)
         if k == 700:
-            assert abs(warmed.force._integral) > 0.0
-            before = (warmed._params.copy(), warmed.diagnostics.cycle)
+            assert abs(warmed.force.integral) > 0.0
+            before = (warmed.parts_buffer.copy(), warmed.diagnostics.cycle)
             warmed.warm_up(state, steps=5)
-            np.testing.assert_array_equal(warmed._params, before[0])
+            np.testing.assert_array_equal(warmed.parts_buffer, before[0])
             assert warmed.diagnostics.cycle == before[1]
         plain.step(state)
         warmed.step(state)
@@ -410,101 +358,22 @@ def test_warm_up_leaves_the_controller_as_it_was(robot) -> None:
 def test_warm_up_rejects_bad_input_and_changes_nothing(robot) -> None:
     ctrl = Controller(robot)
     good = RobotState.from_values(robot.q_home)
-    params = ctrl._params.copy()
+    params = ctrl.parts_buffer.copy()
     with pytest.raises(QpwipeValueError, match="steps must be an int >= 1"):
         ctrl.warm_up(good, steps=0)
-    with pytest.raises(QpwipeValueError, match=r"reference must be a tuple \(p, v, a, R, w, dw\)"):
+    with pytest.raises(QpwipeValueError, match="reference must be a PoseReference, got tuple"):
         ctrl.warm_up(good, reference=(np.zeros(3),))  # type: ignore[arg-type]
     bad = good.copy()
     bad.q[1] = np.nan
     with pytest.raises(InvalidStateError, match="finite"):
         ctrl.warm_up(bad)
-    np.testing.assert_array_equal(ctrl._params, params)
+    np.testing.assert_array_equal(ctrl.parts_buffer, params)
     assert ctrl.diagnostics.cycle == 0
 
 
-def test_the_contact_switch_does_what_the_tasks_own_setters_do(robot) -> None:
-    """A prepared contact switch (one compiled scatter) leaves the controller exactly as the
-    tasks' checked setters do, in and out of contact, and the torques agree cycle by cycle."""
-    board = pin.exp3(np.array([0.2, -0.1, 0.4]))
-    weights = np.array([1.0, 0.8, 0.0, 0.5, 0.5, 2.0])
-    by_setters, by_switch = Controller(robot), Controller(robot)
-    switch = by_switch.contact_switch(board, weights)
-    pose = robot.tool_pose(robot.q_home)
-    for ctrl in (by_setters, by_switch):
-        ctrl.tracking.set_reference(pose.translation, rotation=pose.rotation)
-    rng = np.random.default_rng(4)
-
-    def run(cycles: int) -> None:
-        for _ in range(cycles):
-            state = RobotState.from_values(robot.q_home + rng.normal(size=7) * 0.01,
-                                           rng.normal(size=7) * 0.05, rng.normal(size=6) * 3)
-            by_setters.step(state)
-            by_switch.step(state)
-            # the solver's rounding (memory alignment) differs between two controllers
-            np.testing.assert_allclose(by_switch.command.tau_total,
-                                       by_setters.command.tau_total, rtol=0, atol=1e-8)
-
-    def same() -> None:
-        # what a switch sets, exactly; the rest (integrators, the last command) to the
-        # solver's rounding
-        for task, name in (("tracking", "selection_rotation"), ("tracking", "axis_weights"),
-                           ("tracking", "_sqrt_w"), ("tracking", "_selected"),
-                           ("force", "normal")):
-            np.testing.assert_array_equal(getattr(getattr(by_switch, task), name),
-                                          getattr(getattr(by_setters, task), name), name)
-        assert by_switch.in_contact == by_setters.in_contact
-        assert by_switch.force.desired_force_n == by_setters.force.desired_force_n
-        np.testing.assert_allclose(by_switch._params, by_setters._params, rtol=0, atol=1e-8)
-
-    run(20)
-    for force in (8.0, 11.5):
-        by_setters.tracking.set_selection(board, weights)
-        by_setters.force.set_desired_force(force)
-        by_setters.force.activate(board[:, 2])
-        switch.enter(force)
-        same()
-        assert by_switch.in_contact and by_switch.force.desired_force_n == force
-        np.testing.assert_allclose(by_switch.tracking._sqrt_w[:, 0], np.sqrt(weights))
-        run(30)
-        by_setters.tracking.set_selection(board, np.ones(6))
-        by_setters.force.deactivate()
-        switch.leave()
-        same()
-        assert not by_switch.in_contact and by_switch.force._integral == 0.0
-        run(10)
-    # enter() without a force keeps the task's desired force
-    by_switch.force.set_desired_force(3.0)
-    switch.enter()
-    assert by_switch.force.desired_force_n == 3.0 and by_switch.in_contact
-
-
-def test_the_contact_switch_refuses_bad_input_and_changes_nothing(robot) -> None:
-    ctrl = Controller(robot)
-    with pytest.raises(QpwipeValueError, match="board_rotation must be a rotation matrix"):
-        ctrl.contact_switch(np.diag([1.0, 1.0, -1.0]))
-    with pytest.raises(QpwipeValueError, match=r"board_rotation must have shape \(3, 3\)"):
-        ctrl.contact_switch(np.eye(2))
-    with pytest.raises(QpwipeValueError, match="axis_weights must be >= 0"):
-        ctrl.contact_switch(np.eye(3), np.array([1.0, 1.0, -0.1, 1.0, 1.0, 1.0]))
-    with pytest.raises(QpwipeValueError, match="axis_weights must have shape"):
-        ctrl.contact_switch(np.eye(3), np.ones(5))
-    switch = ctrl.contact_switch(np.eye(3))
-    params = ctrl._params.copy()
-    with pytest.raises(QpwipeValueError, match="exceeds the task's max_force_n"):
-        switch.enter(ctrl.force.max_force_n + 1.0)
-    with pytest.raises(QpwipeValueError, match="desired force must be >= 0"):
-        switch.enter(-1.0)
-    with pytest.raises(QpwipeValueError, match="desired force must be finite"):
-        ctrl.enter_contact(np.eye(3), math.nan)
-    np.testing.assert_array_equal(ctrl._params, params)
-    assert not ctrl.in_contact
-
-
 def test_a_gain_assigned_directly_takes_effect_like_set_gains(robot) -> None:
-    """``tracking.kp_pos = ...`` refreshes the per-axis gains the assembly reads, as
-    ``set_task_gains`` does, in and out of contact (the contact switch no longer refreshes
-    them as a side effect)."""
+    """``tracking.kp_pos = ...`` is what the law reads next, as ``set_task_gains`` is, in and
+    out of contact."""
     assigned, by_api = Controller(robot), Controller(robot)
     pose = robot.tool_pose(robot.q_home)
     rng = np.random.default_rng(6)
@@ -513,8 +382,6 @@ def test_a_gain_assigned_directly_takes_effect_like_set_gains(robot) -> None:
     assigned.tracking.kp_pos = 150.0
     assigned.tracking.kd_rot = 12.0
     by_api.set_task_gains("tracking", kp_pos=150.0, kd_rot=12.0)
-    np.testing.assert_array_equal(assigned.tracking._kp6, [150.0] * 3 + [400.0] * 3)
-    np.testing.assert_array_equal(assigned.tracking._kd6, [60.0] * 3 + [12.0] * 3)
     for k in range(40):
         if k == 20:
             for ctrl in (assigned, by_api):
@@ -527,87 +394,81 @@ def test_a_gain_assigned_directly_takes_effect_like_set_gains(robot) -> None:
                                    rtol=0, atol=1e-8)
 
 
-def test_the_contact_switch_is_a_read_only_snapshot(robot) -> None:
-    switch = Controller(robot).contact_switch(np.eye(3))
-    for array in (switch.rotation, switch.contact_weights, switch.normal):
-        with pytest.raises(ValueError, match="read-only"):
-            array[0] = 2.0
-
-
-def _sliding_contact(robot, config: ControllerConfig | None = None):
-    """A controller pressing on a tilted board while its reference slides along board x."""
-    q = robot.q_home.copy()
-    ctrl = Controller(robot, config)
-    board = pin.exp3(np.array([0.1, -0.2, 0.3]))
-    pose = robot.tool_pose(q)
-    ctrl.tracking.set_reference(pose.translation, board[:, 0] * 0.1, rotation=pose.rotation)
-    ctrl.enter_contact(board, 10.0)
-    return ctrl, q, board
-
-
-def _wrench(board: np.ndarray, pressing_n: float, friction_n: float) -> np.ndarray:
-    """Franka's sign: pressing along -n, the pad's friction pushing the board along +u."""
-    f = np.zeros(6)
-    f[:3] = -pressing_n * board[:, 2] + friction_n * board[:, 0]
-    return f
-
-
-def test_friction_feedforward_is_the_filtered_coefficient_times_the_latest_force(robot) -> None:
-    """The fed-forward friction, on both paths, against an independent computation: the
-    first-order filter in closed form over the whole history, ``w_k = (1 - a)^k x_0 +
-    sum_j a (1 - a)^(k - j) x_j`` (``a = 1 - exp(-2 pi f_c T)``), its friction over its
-    pressing force capped at ``friction_max_coefficient``, times the latest pressing force."""
-    config = ControllerConfig(friction_max_coefficient=0.8)
-    fused, q, board = _sliding_contact(robot, config)
-    generic, _, _ = _sliding_contact(robot, config)
-    a = 1.0 - math.exp(-2.0 * math.pi * config.wrench_filter_hz * config.dt)
-    rng = np.random.default_rng(3)
-    pressing = 10.0 + rng.normal(size=400) * 2.0
-    friction = (0.3 + 0.8 * (np.arange(400) > 200)) * pressing + rng.normal(size=400) * 0.5
-    u = board[:, 0]
-    capped = 0
-    for k in range(400):
-        state = RobotState.from_values(q, np.zeros(7), _wrench(board, pressing[k], friction[k]),
-                                       t=k * DT)
-        fused.step(state)
-        generic.build_problem_generic(state)
-        weights = a * (1.0 - a) ** (k - np.arange(k + 1))
-        weights[0] = (1.0 - a) ** k
-        along_f, pressing_f = weights @ friction[:k + 1], weights @ pressing[:k + 1]
-        coefficient = min(along_f / pressing_f, 0.8)
-        capped += coefficient == 0.8
-        expected = coefficient * pressing[k] * u
-        np.testing.assert_allclose(fused._friction_force, expected, rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(generic._friction_force, expected, rtol=1e-9, atol=1e-12)
-    assert 50 < capped < 200  # both sides of the cap were exercised
-
-
-def test_friction_feedforward_follows_a_step_of_the_pressing_force_at_once(robot) -> None:
-    """Coulomb friction ``mu N`` moves with the normal force in the same instant: with the
-    board's friction coefficient steady at 0.7, a step of the pressing force from 10 to 14 N
-    changes the fed-forward friction to 0.7 x 14 N on that very cycle (what the wrench filter
-    only reaches after tens of cycles), so it cancels the friction's response to the normal
-    force, whose lag makes the contact chatter at period 2 (docs/formulation.md)."""
-    ctrl, q, board = _sliding_contact(robot)
-    for k in range(300):
-        pressing = 10.0 if k < 200 else 14.0
-        state = RobotState.from_values(q, np.zeros(7), _wrench(board, pressing, 0.7 * pressing),
-                                       t=k * DT)
+def test_tasks_of_ones_own_are_added_and_removed_by_name(robot) -> None:
+    """A compiled task and its Python twin give the same QP and torques; the added task
+    changes the QP by exactly its row; removing it restores the built-ins' QP."""
+    plain = Controller(robot)
+    fast = Controller(robot, tasks=[ElbowDamping(weight=0.05, kd=8.0)])
+    slow = Controller(robot)
+    slow.add_task(PythonElbowDamping(weight=0.05, kd=8.0))
+    state = RobotState.from_values(robot.q_home, np.full(7, 0.2))
+    pose = robot.tool_pose(robot.q_home)
+    for ctrl in (plain, fast, slow):
+        ctrl.tracking.set_reference(pose.translation + 0.005, rotation=pose.rotation)
         ctrl.step(state)
-        magnitude = float(np.linalg.norm(ctrl._friction_force))
-        assert magnitude == pytest.approx(0.7 * pressing, rel=1e-9), k
-        np.testing.assert_allclose(ctrl._friction_force / magnitude, board[:, 0], atol=1e-12)
+        assert ctrl.diagnostics.status is SolveStatus.SOLVED
+    np.testing.assert_array_equal(fast.problem.H, slow.problem.H)
+    np.testing.assert_array_equal(fast.problem.g, slow.problem.g)
+    np.testing.assert_allclose(fast.command.tau_total, slow.command.tau_total, atol=1e-9)
+    row = np.eye(8)[3]
+    np.testing.assert_allclose(fast.problem.H - plain.problem.H, 0.05 * np.outer(row, row),
+                               atol=1e-12)
+    np.testing.assert_allclose(fast.problem.g - plain.problem.g, 0.05 * 8.0 * 0.2 * row,
+                               atol=1e-12)
+    x = fast.solver.result.x
+    assert fast.diagnostics.task_residuals["elbow"] == pytest.approx(abs(x[3] + 8.0 * 0.2))
+    assert isinstance(fast.task("elbow"), ElbowDamping)
+    removed = fast.remove_task("elbow")
+    assert isinstance(removed, ElbowDamping) and "elbow" not in fast.tasks
+    assert "elbow" not in fast.diagnostics.task_residuals
+    fast.reset()
+    plain.reset()
+    fast.step(state)
+    plain.step(state)
+    np.testing.assert_array_equal(fast.problem.H, plain.problem.H)
 
 
-@pytest.mark.parametrize(("pressing_n", "friction_n", "v_scale"), [
-    (10.0, -3.0, 1.0),   # the board pushes the pad along the motion: nothing fed forward
-    (-2.0, 1.0, 1.0),    # pulling off the board
-    (10.0, 5.0, 0.0),    # the reference at rest
-])
-def test_friction_feedforward_is_off_where_it_would_feed_back(robot, pressing_n, friction_n,
-                                                               v_scale) -> None:
-    ctrl, q, board = _sliding_contact(robot)
-    ctrl.tracking.v_ref[:3] *= v_scale
-    state = RobotState.from_values(q, np.zeros(7), _wrench(board, pressing_n, friction_n))
+def test_adding_and_removing_tasks_refuses_what_it_cannot_do(robot) -> None:
+    ctrl = Controller(robot, tasks=[ElbowDamping()])
+    with pytest.raises(QpwipeValueError, match="a task named 'elbow' already exists"):
+        ctrl.add_task(ElbowDamping())
+    with pytest.raises(QpwipeValueError, match="a task must be a Task"):
+        ctrl.add_task(object())  # type: ignore[arg-type]
+    with pytest.raises(QpwipeValueError, match="built-in task: set its weight to 0"):
+        ctrl.remove_task("posture")
+    with pytest.raises(TaskNotFound, match="tasks are"):
+        ctrl.remove_task("wrist")
+
+    class NotCompiled(ElbowDamping):
+        rows_function = staticmethod(lambda *args: None)  # type: ignore[assignment]
+
+    with pytest.raises(QpwipeValueError, match="rows_function must be compiled"):
+        ctrl.add_task(NotCompiled(name="other"))
+
+    class BadShape(PythonElbowDamping):
+        def compute_qp_objective(self, terms, state, dt):  # type: ignore[no-untyped-def]
+            return np.zeros((1, 7)), np.zeros(1), np.zeros(1)
+
+    ctrl.add_task(BadShape(name="bad"))
+    with pytest.raises(QpwipeValueError, match=r"task 'bad': compute_qp_objective must give"):
+        ctrl.step(RobotState.from_values(robot.q_home))
+
+
+def test_warm_up_takes_a_pose_reference_and_restores_added_tasks(robot) -> None:
+    ctrl = Controller(robot, tasks=[ElbowDamping()])
+    state = RobotState.from_values(robot.q_home, np.full(7, 0.1))
+    pose = robot.tool_pose(robot.q_home)
+    first = PoseReference()
+    first.set(pose.translation + np.array([0.0, 0.01, 0.0]), np.array([0.0, 0.05, 0.0]),
+              rotation=pose.rotation)
+    ctrl.tracking.set_reference(pose.translation, rotation=pose.rotation)
+    elbow = ctrl.task("elbow")
+    before = (ctrl.parts_buffer.copy(), elbow.buffer.copy())
+    ctrl.warm_up(state, reference=first)
+    np.testing.assert_array_equal(ctrl.parts_buffer, before[0])
+    np.testing.assert_array_equal(elbow.buffer, before[1])
+    assert ctrl.diagnostics.cycle == 0
+    # the warm-up solved the first cycle's QP: the first real step is that QP again
+    ctrl.tracking.reference.copy(first)
     ctrl.step(state)
-    np.testing.assert_array_equal(ctrl._friction_force, 0.0)
+    assert ctrl.diagnostics.iterations <= 2

@@ -14,8 +14,9 @@ from typing import NamedTuple, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from qpwipe.control import _kernels
-from qpwipe.control.controller import Controller, ControllerConfig
+from qpwipe.control.config import DEFAULTS
+from qpwipe.control.controller import Controller
+from qpwipe.control.reference import PoseReference, hold_reference
 from qpwipe.errors import QpwipeValueError
 from qpwipe.robot.dynamics import DynamicsTerms
 from qpwipe.robot.model import RobotModel
@@ -56,7 +57,7 @@ class ReferenceArrays(NamedTuple):
         """At rest at ``point`` [m] with orientation ``rotation`` (base frame): one compiled
         call, where six numpy calls cost 3-20 µs each when their code has not run for
         seconds."""
-        _kernels.hold_reference(point, rotation, self.p, self.v, self.a, self.R, self.w, self.dw)
+        hold_reference(point, rotation, self.p, self.v, self.a, self.R, self.w, self.dw)
 
 
 class ReferenceSink(Protocol):
@@ -129,9 +130,10 @@ class QPSink:
         self._switch = controller.contact_switch(board_rotation)
         self._force = controller.force
         self._pressing = False
-        t = controller.tracking
-        t.has_reference = True  # the behaviour owns the reference from now on
-        self.reference = ReferenceArrays(t.p_ref, t.v_ref, t.a_ref, t.R_ref, t.w_ref, t.dw_ref)
+        r = controller.tracking.reference  # the behaviour owns the reference from now on
+        self.reference = ReferenceArrays(r.position, r.velocity, r.acceleration, r.rotation,
+                                         r.angular_velocity, r.angular_acceleration)
+        self._first = PoseReference()  # the warm-up's reference, allocated once
         # the tracking task's error, computed in each step's assembly (position, orientation)
         self.tracking_error = controller.diagnostics.tracking_error
         self.tracks_reference = True
@@ -141,9 +143,7 @@ class QPSink:
               R: NDArray[np.float64], w: NDArray[np.float64], dw: NDArray[np.float64]) -> None:
         """Copy a pose reference (base frame: m, m/s, m/s^2, rad/s, rad/s^2) into the tracking
         task."""
-        t = self.controller.tracking
-        _kernels.copy_reference(p, v, a, R, w, dw, t.p_ref, t._vel_ref, t._acc_ref, t.R_ref)
-        t.has_reference = True
+        self.controller.tracking.reference.copy_from(p, v, a, R, w, dw)
 
     def press(self, force_n: float) -> None:
         if not self._pressing:
@@ -165,7 +165,8 @@ class QPSink:
 
     def warm_up(self, state: RobotState, steps: int, reference: tuple[NDArray[np.float64], ...]
                 ) -> None:
-        self.controller.warm_up(state, steps, reference)
+        self._first.copy_from(*reference)
+        self.controller.warm_up(state, steps, self._first)
 
     def check_state(self, state: RobotState) -> None:
         self.controller.check_state(state)
@@ -217,7 +218,7 @@ class ImpedanceSink:
         self.tracking_error = np.zeros(3)
         self.tracks_reference = False
         # the law has no force bound of its own: the QP's default stands for it
-        self.max_force_n = float(ControllerConfig().max_force_n)
+        self.max_force_n = float(DEFAULTS.max_force_n)
         self._depth = 0.0
         self._normal = check_rotation("board_rotation", board_rotation)[:, 2].copy()
         self._target = np.zeros(3)

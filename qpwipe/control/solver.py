@@ -1,12 +1,13 @@
-"""QP assembly and solution: one weighted QP per cycle, solved by proxsuite.
+"""The cycle's QP and its solution: one weighted QP per cycle, solved by proxsuite.
 
 The cycle's problem is
 
     minimise    1/2 x^T H x + g^T x
-    subject to  l <= C x <= u          (7 torque rows)
+    subject to  l <= C x <= u          (7 torque rows, then the rows of added limits)
                 lb <= x <= ub          (box on ddq and f_n)
 
-with ``H = sum_k w_k A_k^T A_k`` and ``g = -sum_k w_k A_k^T b_k`` over the tasks. The
+with ``H = sum_k A_k^T W_k A_k`` and ``g = -sum_k A_k^T W_k b_k`` over the tasks' rows
+(:mod:`qpwipe.control.tasks.task`; :mod:`qpwipe.control.assembly` fills them). The
 :class:`QPProblem` arrays are allocated once and overwritten; :class:`ProxQPSolver` builds one
 proxsuite dense QP once and calls ``update`` + ``solve`` every cycle, warm-started from the
 previous solution. :func:`solve_with_qpsolvers` solves the same problem through ``qpsolvers``
@@ -16,6 +17,7 @@ previous solution. :func:`solve_with_qpsolvers` solves the same problem through 
 from __future__ import annotations
 
 import enum
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -24,9 +26,8 @@ import numpy as np
 import proxsuite
 from numpy.typing import NDArray
 
-from qpwipe._compiled import Layout
+from qpwipe._compiled import F1, R1, B, Layout, compiled
 from qpwipe._validation import positive_float
-from qpwipe.control import _kernels
 from qpwipe.errors import QpwipeValueError
 
 
@@ -56,6 +57,19 @@ _PROXQP_STATUS = {
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 
 
+@compiled(B(R1, F1))
+def copy_finite(source: np.ndarray, target: np.ndarray) -> bool:  # pragma: no cover
+    """Copy ``source`` into ``target`` (same length); True when every element is finite."""
+    if source.shape[0] != target.shape[0]:
+        raise ValueError("copy_finite needs arrays of the same length")
+    finite = True
+    for i in range(source.shape[0]):
+        value = source[i]
+        target[i] = value
+        finite = finite and math.isfinite(value)
+    return finite
+
+
 class QPProblem:
     """The cycle's QP in preallocated arrays (see the module docstring for the form).
 
@@ -82,26 +96,6 @@ class QPProblem:
         self.buffer = np.zeros(self.layout.size)
         for name, view in self.layout.views(self.buffer).items():
             setattr(self, name, view)
-        self._AtA = np.zeros((n, n))
-        self._Atb = np.zeros(n)
-
-    def clear_cost(self) -> None:
-        """Zero H and g before the tasks add their terms."""
-        self.H[:] = 0.0
-        self.g[:] = 0.0
-
-    def add_least_squares(
-        self, A: NDArray[np.float64], b: NDArray[np.float64], weight: float
-    ) -> None:
-        """Add ``weight * ||A x - b||^2`` (as ``1/2 x^T H x + g^T x`` up to a constant/2)."""
-        if weight == 0.0:
-            return
-        np.dot(A.T, A, out=self._AtA)
-        self._AtA *= weight
-        self.H += self._AtA
-        np.dot(A.T, b, out=self._Atb)
-        self._Atb *= weight
-        self.g -= self._Atb
 
     def copy(self) -> QPProblem:
         """An independent copy (to keep a cycle's problem for inspection)."""
@@ -224,15 +218,18 @@ class ProxQPSolver:
         else:
             result.status = _PROXQP_STATUS.get(status, SolveStatus.NOT_RUN)
         result.iterations = info.iter
-        if not _kernels.copy_finite(self._x_view, result.x) and result.status is SolveStatus.SOLVED:
+        if not copy_finite(self._x_view, result.x) and result.status is SolveStatus.SOLVED:
             result.status = SolveStatus.NOT_FINITE
         result.solve_time_us = (time.perf_counter_ns() - start) * 1e-3
         return result
 
 
 class QPSolver(Protocol):
-    """What the controller needs of a solver: ``solve(problem) -> SolveResult``."""
+    """What the controller needs of a solver: its size (``n`` variables, ``n_in`` inequality
+    rows) and ``solve(problem) -> SolveResult``."""
 
+    n: int
+    n_in: int
     result: SolveResult
 
     def solve(self, problem: QPProblem, reinitialise: bool = False) -> SolveResult: ...

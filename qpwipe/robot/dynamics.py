@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pinocchio as pin
-from numba import njit
+from numba import carray, farray, njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
-from qpwipe._compiled import A1, A2, F1, R1, Layout, compiled, void
+from qpwipe._compiled import F1, IR1, R1, Layout, compiled, void
 from qpwipe.errors import QpwipeValueError
 from qpwipe.robot.model import RobotModel
 
@@ -43,20 +47,52 @@ def terms_views(terms: np.ndarray) -> tuple[np.ndarray, ...]:  # pragma: no cove
 
 
 
-# Pinocchio's data after computeAllTerms: M (upper triangle), nle, g, the joint Jacobians
-# (WORLD), and the tool's parent joint's placement (rotation, translation) and local spatial
-# velocity and acceleration, as views of Pinocchio's memory (any layout).
-PINOCCHIO_TYPES = (A2, A1, A1, A2, A2, A1, A1, A1)
+@intrinsic
+def _pointer(typingctx, address):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """An int64 address as numba's ``void*`` (for :func:`numba.carray`)."""
+    if not isinstance(address, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return types.voidptr(address), codegen
+
+
+_address: Any = _pointer
+""":func:`_pointer` as the type checker may call it (numba's intrinsic takes its typing context
+itself)."""
+
+
+@njit(cache=True, nogil=True, inline="always")
+def pinocchio_arrays(addresses: np.ndarray) -> tuple[np.ndarray, ...]:  # pragma: no cover
+    """Pinocchio's data after ``computeAllTerms`` as arrays over its own memory, from
+    :attr:`DynamicsTerms.pinocchio_addresses`: M (upper triangle), nle, g, the joint Jacobians
+    (WORLD), and the tool's parent joint's rotation and translation in the base frame and its
+    local spatial velocity and acceleration (Eigen's column-major storage). One argument where
+    eight arrays cost numba's dispatcher about 0.5 µs a call."""
+    f8 = np.float64
+    return (
+        farray(_address(addresses[0]), (N, N), f8),
+        carray(_address(addresses[1]), (N,), f8),
+        carray(_address(addresses[2]), (N,), f8),
+        farray(_address(addresses[3]), (6, N), f8),
+        farray(_address(addresses[4]), (3, 3), f8),
+        carray(_address(addresses[5]), (3,), f8),
+        carray(_address(addresses[6]), (6,), f8),
+        carray(_address(addresses[7]), (6,), f8),
+    )
 
 
 @njit(cache=True, nogil=True, inline="always")
 def frame_terms_inline(
-    M_upper: np.ndarray, nle: np.ndarray, grav: np.ndarray, J_world: np.ndarray,
-    oR_joint: np.ndarray, op_joint: np.ndarray, v_joint: np.ndarray, a_joint: np.ndarray,
-    dq: np.ndarray, terms: np.ndarray,
+    addresses: np.ndarray, dq: np.ndarray, terms: np.ndarray
 ) -> None:  # pragma: no cover - compiled
     """The body of :func:`frame_terms`, inlined where it is called (also by the controller's
-    compiled assembly, :func:`qpwipe.control._kernels.assemble`)."""
+    compiled assembly, :func:`qpwipe.control.assembly.assemble`)."""
+    M_upper, nle, grav, J_world, oR_joint, op_joint, v_joint, a_joint = (
+        pinocchio_arrays(addresses)
+    )
     M, h, g, J, drift, twist, position, rotation = terms_views(terms)
     jR_frame = terms[_T_FROT:_T_FROT + 9].reshape((3, 3))
     jp_frame = terms[_T_FPOS:_T_FPOS + 3]
@@ -104,15 +140,13 @@ def frame_terms_inline(
         drift[3 + i] = oR_joint[i, 0] * al0 + oR_joint[i, 1] * al1 + oR_joint[i, 2] * al2
 
 
-@compiled(void(*PINOCCHIO_TYPES, R1, F1))
+@compiled(void(IR1, R1, F1))
 def frame_terms(
-    M_upper: np.ndarray, nle: np.ndarray, grav: np.ndarray, J_world: np.ndarray,
-    oR_joint: np.ndarray, op_joint: np.ndarray, v_joint: np.ndarray, a_joint: np.ndarray,
-    dq: np.ndarray, terms: np.ndarray,
+    addresses: np.ndarray, dq: np.ndarray, terms: np.ndarray
 ) -> None:  # pragma: no cover - compiled
     """The tool terms of :class:`~qpwipe.robot.dynamics.DynamicsTerms` (``terms``, TERMS) from
-    Pinocchio's data after ``computeAllTerms`` (which leaves the joint kinematics at zero
-    joint acceleration):
+    Pinocchio's data after ``computeAllTerms`` (``addresses``, see :func:`pinocchio_arrays`;
+    ``computeAllTerms`` leaves the joint kinematics at zero joint acceleration):
 
     * ``M`` symmetric from its upper triangle, ``h``, ``g`` copied;
     * tool pose ``oMf = oMi * iMf`` from the parent joint's placement (``oR_joint``,
@@ -127,9 +161,9 @@ def frame_terms(
       ``oR (a + alpha x r + w x (v + w x r))`` and ``oR alpha``, with ``r`` the frame's
       translation.
     """
-    if dq.shape[0] != N or terms.shape[0] != _TERMS_SIZE:
-        raise ValueError("frame_terms needs dq of shape (7,) and a TERMS buffer")
-    frame_terms_inline(M_upper, nle, grav, J_world, oR_joint, op_joint, v_joint, a_joint, dq, terms)
+    if addresses.shape[0] != 8 or dq.shape[0] != N or terms.shape[0] != _TERMS_SIZE:
+        raise ValueError("frame_terms needs the 8 addresses, dq of shape (7,) and a TERMS buffer")
+    frame_terms_inline(addresses, dq, terms)
 
 
 
@@ -195,16 +229,26 @@ class DynamicsTerms:
         """Pinocchio's arrays the tool terms are computed from: M (upper triangle), nle, g,
         the joint Jacobians (WORLD), the tool's parent joint's rotation and translation in
         the base frame, and its local spatial velocity and acceleration
-        (see :func:`qpwipe.control.frame_terms`)."""
-        if any(view.flags.owndata for view in self.pinocchio_views):
-            raise RuntimeError(  # pragma: no cover - a Pinocchio binding that copies
-                "this Pinocchio build returns copies of its data arrays (data.M, data.oMi[i], "
-                "data.v[i]...); qpwipe needs the views that Pinocchio >= 3 returns"
-            )
+        (see :func:`frame_terms`)."""
+        shapes = ((N, N), (N,), (N,), (6, N), (3, 3), (3,), (6,), (6,))
+        for view, shape in zip(self.pinocchio_views, shapes, strict=True):
+            if (view.flags.owndata or view.dtype != np.float64 or view.shape != shape
+                    or not view.flags.f_contiguous):
+                raise RuntimeError(  # pragma: no cover - a Pinocchio binding that differs
+                    "this Pinocchio build does not return its data arrays (data.M, data.oMi[i], "
+                    "data.v[i]...) as column-major float64 views of its own memory; qpwipe "
+                    "needs the views that Pinocchio >= 3 returns"
+                )
+        self.pinocchio_addresses = np.array(
+            [view.ctypes.data for view in self.pinocchio_views], dtype=np.int64
+        )
+        """The addresses of :attr:`pinocchio_views`' memory, which the compiled functions read
+        (:func:`pinocchio_arrays`); valid as long as :attr:`data` lives."""
+        self.pinocchio_addresses.setflags(write=False)
 
     def update(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> None:
         """Recompute every term at joint positions ``q`` [rad] and velocities ``dq`` [rad/s]."""
         # One pass: M (upper triangle), nle, g, joint Jacobians, kinematics at (q, dq) with zero
         # acceleration (so the tool's acceleration is the drift dJ dq); then the tool terms.
         pin.computeAllTerms(self.model, self.data, q, dq)
-        frame_terms(*self.pinocchio_views, dq, self.buffer)
+        frame_terms(self.pinocchio_addresses, dq, self.buffer)

@@ -1,153 +1,178 @@
-"""Cartesian tracking of the tool: position and orientation with PD feedback and feedforward."""
+"""Cartesian tracking of the tool: position and orientation with PD(I) feedback and
+feedforward, per axis in a selection frame.
+
+The law (:func:`tracking_rows`): the desired tool acceleration, base frame,
+
+    a_des     = a_ref + kp_pos (p_ref - p) + kd_pos (v_ref - v) - dJ_lin dq + S I
+    alpha_des = dw_ref + kp_rot log3(R_ref R^T) + kd_rot (w_ref - w) - dJ_ang dq
+    I        += ki_pos dt S^T (p_ref - p)   on the axes of nonzero weight, |I_i| <= limit
+
+and six rows ``[S^T J_lin; J_ang] ddq = [S^T a_des; alpha_des]`` with weights
+``weight * axis_weights``. The linear rows are expressed in the selection frame ``S`` (the
+board frame while wiping: x, y in the board plane, z along its normal), so that the normal axis
+can be released (weight 0) to the force task while the two in-plane axes and the orientation
+keep being tracked; the integral runs in that frame on the tracked axes only, so a released
+axis does not wind up.
+"""
 
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import NDArray
 
-from qpwipe._validation import finite_vector, nonnegative_float
-from qpwipe.control import _kernels
-from qpwipe.control._packed import PackedArray, PackedFloat
-from qpwipe.control.tasks.task import N_DDQ, Objective, Task
+from qpwipe._compiled import Layout
+from qpwipe._validation import finite_vector
+from qpwipe.control._jit import compiled
+from qpwipe.control.config import DEFAULTS
+from qpwipe.control.parameters import Array, Scalar, offsets
+from qpwipe.control.reference import POSE_REFERENCE, PoseReference
+from qpwipe.control.tasks.task import N_DDQ, N_VARIABLES, ROWS_SIGNATURE, TASK_FIELDS, Task
 from qpwipe.errors import QpwipeValueError
-from qpwipe.robot.dynamics import DynamicsTerms
-from qpwipe.robot.rotations import check_rotation
-from qpwipe.robot.state import RobotState
+from qpwipe.robot.dynamics import TERMS
+from qpwipe.robot.rotations import check_rotation, log3_into
+
+TRACKING = Layout(
+    *TASK_FIELDS,
+    ("kp_pos", ()), ("kd_pos", ()), ("kp_rot", ()), ("kd_rot", ()), ("ki_pos", ()),
+    ("position_integral_limit_m_s2", ()),
+    ("reference", (POSE_REFERENCE.size,)),
+    ("selection_rotation", (3, 3)), ("axis_weights", (6,)),
+    ("integral", (3,)), ("error", (6,)), ("desired_acceleration", (6,)),
+    ("rotation_error", (3, 3)),
+)
+"""The tracking task's buffer: gains, the pose reference, the selection, the integral, and
+what the law writes (errors, desired acceleration; ``rotation_error`` is its scratch)."""
+TRACKING_ROWS = 6
+_T = offsets(TRACKING)
+_R = offsets(POSE_REFERENCE)
+_SIZE = TRACKING.size
+_TERMS_SIZE = TERMS.size
+_M = offsets(TERMS)
 
 
-class _StiffnessGain(PackedFloat):
-    """A PD gain of the tracking task: assigning it also refreshes the per-axis gain vectors
-    (``_kp6``, ``_kd6``) that the assembly reads, so ``task.kp_pos = 100`` takes effect on
-    the next step as :meth:`CartesianTrackingTask.set_gains` does."""
-
-    def __set__(self, obj: object, value: float) -> None:
-        super().__set__(obj, value)
-        if _KD6_SLOT in obj.__dict__:  # not while __init__ is still setting the gains
-            obj._update_pd_vectors()  # type: ignore[attr-defined]
+@compiled(ROWS_SIGNATURE)
+def tracking_rows(
+    buffer: np.ndarray, terms: np.ndarray, q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
+    dt: float, A: np.ndarray, b: np.ndarray, w: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """The tracking task's six rows (module docstring); advances the integral by ``dt``."""
+    if (buffer.shape[0] < _SIZE or terms.shape[0] != _TERMS_SIZE or A.shape[0] != 6
+            or A.shape[1] != N_VARIABLES or b.shape[0] != 6 or w.shape[0] != 6):
+        raise ValueError("tracking_rows needs the TRACKING and TERMS buffers, A (6, 8), b and "
+                         "w (6,)")
+    J = terms[_M.J:_M.J + 6 * N_DDQ].reshape((6, N_DDQ))
+    drift = terms[_M.drift:_M.drift + 6]
+    twist = terms[_M.twist:_M.twist + 6]
+    position = terms[_M.position:_M.position + 3]
+    rotation = terms[_M.rotation:_M.rotation + 9].reshape((3, 3))
+    ref = _T.reference
+    p_ref = buffer[ref + _R.position:ref + _R.position + 3]
+    R_ref = buffer[ref + _R.rotation:ref + _R.rotation + 9].reshape((3, 3))
+    vel_ref = buffer[ref + _R.spatial_velocity:ref + _R.spatial_velocity + 6]
+    acc_ref = buffer[ref + _R.spatial_acceleration:ref + _R.spatial_acceleration + 6]
+    S = buffer[_T.selection_rotation:_T.selection_rotation + 9].reshape((3, 3))
+    axis_weights = buffer[_T.axis_weights:_T.axis_weights + 6]
+    integral = buffer[_T.integral:_T.integral + 3]
+    error = buffer[_T.error:_T.error + 6]
+    a_des = buffer[_T.desired_acceleration:_T.desired_acceleration + 6]
+    R_err = buffer[_T.rotation_error:_T.rotation_error + 9].reshape((3, 3))
+    weight = buffer[_T.weight]
+    kp_pos, kd_pos = buffer[_T.kp_pos], buffer[_T.kd_pos]
+    kp_rot, kd_rot = buffer[_T.kp_rot], buffer[_T.kd_rot]
+    ki_pos = buffer[_T.ki_pos]
+    limit = buffer[_T.position_integral_limit_m_s2]
+    # errors: p_ref - p [m], log3(R_ref R^T) [rad]
+    for i in range(3):
+        error[i] = p_ref[i] - position[i]
+    for i in range(3):
+        for j in range(3):
+            R_err[i, j] = (R_ref[i, 0] * rotation[j, 0] + R_ref[i, 1] * rotation[j, 1]
+                           + R_ref[i, 2] * rotation[j, 2])
+    log3_into(R_err, error, 3)
+    for i in range(6):
+        kp = kp_pos if i < 3 else kp_rot
+        kd = kd_pos if i < 3 else kd_rot
+        a_des[i] = acc_ref[i] + kp * error[i] + kd * (vel_ref[i] - twist[i]) - drift[i]
+    if ki_pos > 0.0:
+        for i in range(3):
+            if axis_weights[i] > 0.0:
+                e_i = S[0, i] * error[0] + S[1, i] * error[1] + S[2, i] * error[2]
+                v = integral[i] + ki_pos * dt * e_i
+                integral[i] = min(max(v, -limit), limit)
+            else:
+                integral[i] = min(max(integral[i], -limit), limit)
+        for i in range(3):
+            a_des[i] += S[i, 0] * integral[0] + S[i, 1] * integral[1] + S[i, 2] * integral[2]
+    n = N_DDQ
+    for i in range(3):
+        for k in range(n):
+            A[i, k] = S[0, i] * J[0, k] + S[1, i] * J[1, k] + S[2, i] * J[2, k]
+        A[i, n] = 0.0
+        b[i] = S[0, i] * a_des[0] + S[1, i] * a_des[1] + S[2, i] * a_des[2]
+        w[i] = weight * axis_weights[i]
+    for i in range(3, 6):
+        for k in range(n):
+            A[i, k] = J[i, k]
+        A[i, n] = 0.0
+        b[i] = a_des[i]
+        w[i] = weight * axis_weights[i]
 
 
 class CartesianTrackingTask(Task):
-    """Track a tool reference ``(p, v, a)`` and an orientation reference, per axis.
-
-    The desired tool acceleration (base frame) is
-
-    ``a_des = a_ref + kp_pos (p_ref - p) + kd_pos (v_ref - v) + ki_pos int(p_ref - p)``
-    ``alpha_des = dw_ref + kp_rot log3(R_ref R^T) + kd_rot (w_ref - w)``
-
-    and the task asks ``J ddq + dJ dq = [a_des; alpha_des]`` for the selected axes. The linear
-    rows are expressed in a *selection frame* (the board frame: axes x, y in the board plane,
-    z along its normal), so that the normal axis can be handed to the force task while the two
-    in-plane axes and the orientation keep being tracked.
+    """Track a tool pose reference, per axis in a selection frame (module docstring).
 
     Args:
         name: Task name.
         weight: Task weight [1/(m/s^2)^2].
         kp_pos: Position stiffness [1/s^2]. kd_pos: position damping [1/s].
         kp_rot: Orientation stiffness [1/s^2]. kd_rot: orientation damping [1/s].
-        ki_pos: Integral gain on the position error [1/s^3] (0 by default), integrated in the
-            selection frame on the selected linear axes only.
-        integral_limit_m_s: Bound on each component of ``ki_pos * int(e)`` [m/s^2]
-            (anti-windup).
+        ki_pos: Integral gain on the position error [1/s^3].
+        position_integral_limit_m_s2: Bound on each component of the integral term
+            ``ki_pos int(e)`` [m/s^2] (anti-windup).
+        buffer: Storage (:data:`TRACKING` then the rows), or None for a new one.
+
+    Defaults: :data:`qpwipe.control.config.DEFAULTS`.
     """
 
-    scalar_names = _kernels.TRACKING_SCALARS
-    kp_pos = _StiffnessGain()
-    kd_pos = _StiffnessGain()
-    kp_rot = _StiffnessGain()
-    kd_rot = _StiffnessGain()
-    ki_pos = PackedFloat()
-    integral_limit_m_s = PackedFloat()
-    p_ref = PackedArray()
-    """Reference position [m] (3,), base frame (assigning copies into it)."""
-    R_ref = PackedArray()
-    """Reference orientation (3, 3), base frame (assigning copies into it)."""
-    selection_rotation = PackedArray()
-    """The selection frame's axes in the base frame (3, 3); see :meth:`set_selection`."""
-    _vel_ref = PackedArray()
-    _acc_ref = PackedArray()
-    _sqrt_w = PackedArray()
-    _kp6 = PackedArray()
-    _kd6 = PackedArray()
-    _integral = PackedArray()
-    axis_weights = PackedArray()
-    """The six per-axis weights ``[x, y, z, rx, ry, rz]`` (6,); see :meth:`set_selection`."""
-    _selected = PackedArray()
+    layout = TRACKING
+    rows_function = tracking_rows
+    gain_names = ("kp_pos", "kd_pos", "kp_rot", "kd_rot", "ki_pos",
+                  "position_integral_limit_m_s2")
+    kp_pos = Scalar("Position stiffness [1/s^2].", minimum=0.0)
+    kd_pos = Scalar("Position damping [1/s].", minimum=0.0)
+    kp_rot = Scalar("Orientation stiffness [1/s^2].", minimum=0.0)
+    kd_rot = Scalar("Orientation damping [1/s].", minimum=0.0)
+    ki_pos = Scalar("Integral gain on the position error [1/s^3].", minimum=0.0)
+    position_integral_limit_m_s2 = Scalar("Bound of each integral component [m/s^2].",
+                                          minimum=0.0)
+    selection_rotation = Array("The selection frame's axes in the base frame (3, 3).")
+    axis_weights = Array("Per-axis weights [x, y, z, rx, ry, rz] (6,), linear axes in the "
+                         "selection frame.")
+    integral = Array("The integral term I [m/s^2] (3,), selection frame.")
+    error = Array("Last cycle's position error p_ref - p [m] and orientation error "
+                  "log3(R_ref R^T) [rad] (6,), base frame.")
+    desired_acceleration = Array("Last cycle's [a_des; alpha_des] [m/s^2; rad/s^2] (6,), "
+                                 "base frame, drift included.")
 
     def __init__(
         self,
         name: str = "tracking",
-        weight: float = 1.0,
-        kp_pos: float = 900.0,
-        kd_pos: float = 60.0,
-        kp_rot: float = 400.0,
-        kd_rot: float = 40.0,
-        ki_pos: float = 0.0,
-        integral_limit_m_s: float = 2.0,
+        weight: float = DEFAULTS.tracking_weight,
+        kp_pos: float = DEFAULTS.kp_pos,
+        kd_pos: float = DEFAULTS.kd_pos,
+        kp_rot: float = DEFAULTS.kp_rot,
+        kd_rot: float = DEFAULTS.kd_rot,
+        ki_pos: float = DEFAULTS.ki_pos,
+        position_integral_limit_m_s2: float = DEFAULTS.position_integral_limit_m_s2,
+        buffer: NDArray[np.float64] | None = None,
     ) -> None:
-        super().__init__(name, weight, rows=6)
-        self.kp_pos = nonnegative_float("kp_pos", kp_pos)
-        self.kd_pos = nonnegative_float("kd_pos", kd_pos)
-        self.kp_rot = nonnegative_float("kp_rot", kp_rot)
-        self.kd_rot = nonnegative_float("kd_rot", kd_rot)
-        self.ki_pos = nonnegative_float("ki_pos", ki_pos)
-        self.integral_limit_m_s = nonnegative_float("integral_limit_m_s", integral_limit_m_s)
-        self.p_ref = np.zeros(3)
-        self.R_ref = np.eye(3)
-        # Velocity and acceleration references live in 6-vectors [linear; angular] so that the
-        # 1 kHz path handles both halves in one operation; v_ref, w_ref... are views of them.
-        self._vel_ref = np.zeros(6)
-        self._acc_ref = np.zeros(6)
+        super().__init__(name, weight, rows=TRACKING_ROWS, buffer=buffer)
+        self.set_gains(kp_pos=kp_pos, kd_pos=kd_pos, kp_rot=kp_rot, kd_rot=kd_rot,
+                       ki_pos=ki_pos, position_integral_limit_m_s2=position_integral_limit_m_s2)
+        self.reference = PoseReference(self._views["reference"])
+        """The pose reference the law tracks (write it in place, or :meth:`set_reference`)."""
         self.selection_rotation = np.eye(3)
         self.axis_weights = np.ones(6)
-        self._integral = np.zeros(3)
-        self._a_des = np.zeros(6)
-        self._tmp6 = np.zeros(6)
-        self._tmp3 = np.zeros(3)
-        self._sqrt_w = np.ones((6, 1))
-        self._rows = np.zeros((6, N_DDQ))
-        self._kp6 = np.zeros(6)
-        self._kd6 = np.zeros(6)
-        self._selected = np.ones(3)  # linear axes tracked (weight > 0): 1.0, else 0.0
-        self._update_gain_vectors()
-        self.has_reference = False
-
-    @property
-    def v_ref(self) -> NDArray[np.float64]:
-        """Reference linear velocity [m/s], base frame (a view: write it in place)."""
-        return self._vel_ref[:3]
-
-    @property
-    def w_ref(self) -> NDArray[np.float64]:
-        """Reference angular velocity [rad/s], base frame (a view)."""
-        return self._vel_ref[3:]
-
-    @property
-    def a_ref(self) -> NDArray[np.float64]:
-        """Reference linear acceleration [m/s^2], base frame (a view)."""
-        return self._acc_ref[:3]
-
-    @property
-    def dw_ref(self) -> NDArray[np.float64]:
-        """Reference angular acceleration [rad/s^2], base frame (a view)."""
-        return self._acc_ref[3:]
-
-    def _update_pd_vectors(self) -> None:
-        self._kp6[:3], self._kp6[3:] = self.kp_pos, self.kp_rot
-        self._kd6[:3], self._kd6[3:] = self.kd_pos, self.kd_rot
-
-    def _update_gain_vectors(self) -> None:
-        self._update_pd_vectors()
-        np.sqrt(self.axis_weights, out=self._sqrt_w[:, 0])
-        np.greater(self.axis_weights[:3], 0.0, out=self._selected)
-
-    def set_gains(self, **gains: float) -> None:
-        super().set_gains(**gains)
-        self._update_gain_vectors()
-
-    @property
-    def gain_names(self) -> tuple[str, ...]:
-        return ("kp_pos", "kd_pos", "kp_rot", "kd_rot", "ki_pos", "integral_limit_m_s")
 
     def set_reference(
         self,
@@ -158,28 +183,9 @@ class CartesianTrackingTask(Task):
         angular_velocity: NDArray[np.float64] | None = None,
         angular_acceleration: NDArray[np.float64] | None = None,
     ) -> None:
-        """Set the tool reference, base frame: position [m], velocity [m/s], acceleration
-        [m/s^2], orientation (3x3 rotation; unchanged when None), angular velocity [rad/s] and
-        acceleration [rad/s^2]. Omitted rates are zero. Values are checked (this is the API for
-        users; the 1 kHz path writes the arrays ``p_ref`` etc. in place)."""
-        self.p_ref[:] = finite_vector("position", position, 3)
-        self.v_ref[:] = 0.0 if velocity is None else finite_vector("velocity", velocity, 3)
-        self.a_ref[:] = (
-            0.0 if acceleration is None else finite_vector("acceleration", acceleration, 3)
-        )
-        if rotation is not None:
-            self.R_ref[:] = check_rotation("rotation", rotation)
-        self.w_ref[:] = (
-            0.0
-            if angular_velocity is None
-            else finite_vector("angular_velocity", angular_velocity, 3)
-        )
-        self.dw_ref[:] = (
-            0.0
-            if angular_acceleration is None
-            else finite_vector("angular_acceleration", angular_acceleration, 3)
-        )
-        self.has_reference = True
+        """:meth:`PoseReference.set` on :attr:`reference` (checked; base frame, m, s, rad)."""
+        self.reference.set(position, velocity, acceleration, rotation, angular_velocity,
+                           angular_acceleration)
 
     def set_selection(
         self, rotation: NDArray[np.float64], axis_weights: NDArray[np.float64]
@@ -188,74 +194,18 @@ class CartesianTrackingTask(Task):
         per-axis weights ``[x, y, z, rx, ry, rz]`` (linear axes in the selection frame,
         angular axes in the base frame); a zero weight releases that axis."""
         R = check_rotation("selection rotation", rotation)
-        w = finite_vector("axis_weights", axis_weights, 6)
-        if np.any(w < 0.0):
-            raise QpwipeValueError(f"axis_weights must be >= 0, got {w.tolist()}")
-        self.selection_rotation[:] = R
-        self.axis_weights[:] = w
-        self._update_gain_vectors()
-
-    def compute_error(self, terms: DynamicsTerms, state: RobotState) -> NDArray[np.float64]:
-        """Position error p_ref - p [m] and orientation error log3(R_ref R^T) [rad], base frame."""
-        np.subtract(self.p_ref, terms.position, out=self._error[:3])
-        self._error[3:] = pin.log3(self.R_ref @ terms.rotation.T)
-        return self._error
-
-    def in_plane_error(self, terms: DynamicsTerms) -> NDArray[np.float64]:
-        """Position error [m] expressed in the selection frame (x, y in plane, z normal)."""
-        return self.selection_rotation.T @ (self.p_ref - terms.position)
-
-    def fill_rows(
-        self,
-        terms: DynamicsTerms,
-        dt: float,
-        A_rows: NDArray[np.float64],
-        b_rows: NDArray[np.float64],
-    ) -> None:
-        """Write the six per-axis-weighted rows over ``ddq`` into ``A_rows`` (6, 7) and
-        ``b_rows`` (6,) (the task weight is not applied). The 1 kHz path: no allocation."""
-        err = self._error
-        np.subtract(self.p_ref, terms.position, out=err[:3])
-        err[3:] = pin.log3(self.R_ref @ terms.rotation.T)
-        a, tmp = self._a_des, self._tmp6
-        # a = a_ref + kp e + kd (v_ref - v) - dJ dq, both halves at once
-        np.subtract(self._vel_ref, terms.twist, out=tmp)
-        tmp *= self._kd6
-        np.multiply(err, self._kp6, out=a)
-        a += tmp
-        a += self._acc_ref
-        a -= terms.drift
-        S = self.selection_rotation
-        if self.ki_pos > 0.0:
-            # Integrate in the selection frame, on the selected axes only, so that an axis
-            # handed to the force task does not wind up.
-            t3 = self._tmp3
-            np.dot(S.T, err[:3], out=t3)
-            t3 *= self.ki_pos * dt
-            t3 *= self._selected
-            self._integral += t3
-            np.minimum(self._integral, self.integral_limit_m_s, out=self._integral)
-            np.maximum(self._integral, -self.integral_limit_m_s, out=self._integral)
-            np.dot(S, self._integral, out=t3)
-            a[:3] += t3
-        np.dot(S.T, terms.J[:3], out=A_rows[:3])
-        A_rows[3:] = terms.J[3:]
-        np.dot(S.T, a[:3], out=b_rows[:3])
-        b_rows[3:] = a[3:]
-        A_rows *= self._sqrt_w
-        b_rows *= self._sqrt_w[:, 0]
-
-    def compute_qp_objective(
-        self, terms: DynamicsTerms, state: RobotState, dt: float
-    ) -> Objective:
-        self.fill_rows(terms, dt, self._rows, self.b)
-        self.A[:, :N_DDQ] = self._rows
-        return Objective(self.A, self.b)
+        w = check_axis_weights(axis_weights)
+        self.selection_rotation = R
+        self.axis_weights = w
 
     def reset(self) -> None:
-        """Clear the position integrator."""
-        self._integral[:] = 0.0
+        """Clear the position integral."""
+        self.integral[:] = 0.0
 
 
-_KD6_SLOT = CartesianTrackingTask.__dict__["_kd6"].slot
-"""Where an instance keeps ``_kd6`` (set last of the gain vectors in ``__init__``)."""
+def check_axis_weights(axis_weights: object) -> NDArray[np.float64]:
+    """``axis_weights`` as six finite numbers >= 0, or raise naming the rule."""
+    w = finite_vector("axis_weights", axis_weights, 6)
+    if np.any(w < 0.0):
+        raise QpwipeValueError(f"axis_weights must be >= 0, got {w.tolist()}")
+    return w
