@@ -166,7 +166,7 @@ def hold_and_approach(
         controller.tracking.set_reference(pose.translation, rotation=pose.rotation)
         for _ in range(HOLD_CYCLES):
             controller.step(state)
-            hold_err.append(float(np.linalg.norm(controller.tracking.p_ref
+            hold_err.append(float(np.linalg.norm(controller.tracking.reference.position
                                                  - controller.terms.position)))
             backend.write(controller.command)
             state = backend.read()

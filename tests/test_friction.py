@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from qpwipe.control.friction import FrictionFeedforward
@@ -80,3 +81,94 @@ def test_the_gain_scales_and_out_of_contact_nothing_is_fed_forward() -> None:
     np.testing.assert_allclose(ff.update(f, tilted, 0.2 * along, True), 3.0 * along, atol=1e-12)
     with pytest.raises(QpwipeValueError, match="friction_compensation"):
         FrictionFeedforward(DT, friction_compensation=1.5)
+
+
+def _sliding_contact(robot):
+    """A controller pressing on a tilted board while its reference slides along board x."""
+    from qpwipe.control.controller import Controller, ControllerConfig
+
+    q = robot.q_home.copy()
+    config = ControllerConfig(friction_max_coefficient=0.8)
+    ctrl = Controller(robot, config)
+    board = pin.exp3(np.array([0.1, -0.2, 0.3]))
+    pose = robot.tool_pose(q)
+    ctrl.tracking.set_reference(pose.translation, board[:, 0] * 0.1, rotation=pose.rotation)
+    ctrl.enter_contact(board, 10.0)
+    return ctrl, q, board
+
+
+def _board_wrench(board: np.ndarray, pressing_n: float, friction_n: float) -> np.ndarray:
+    """Franka's sign: pressing along -n, the pad's friction pushing the board along +u."""
+    f = np.zeros(6)
+    f[:3] = -pressing_n * board[:, 2] + friction_n * board[:, 0]
+    return f
+
+
+def test_the_controller_feeds_forward_the_filtered_coefficient_times_the_latest_force(
+        robot) -> None:
+    """The controller's step, against the filter in closed form over the whole history,
+    ``w_k = (1 - a)^k x_0 + sum_j a (1 - a)^(k - j) x_j`` (``a = 1 - exp(-2 pi f_c T)``): its
+    friction over its pressing force capped at ``friction_max_coefficient``, times the latest
+    pressing force."""
+    from qpwipe.robot.state import RobotState
+
+    ctrl, q, board = _sliding_contact(robot)
+    config = ctrl.config
+    a = 1.0 - math.exp(-2.0 * math.pi * config.wrench_filter_hz * config.dt)
+    rng = np.random.default_rng(3)
+    pressing = 10.0 + rng.normal(size=400) * 2.0
+    friction = (0.3 + 0.8 * (np.arange(400) > 200)) * pressing + rng.normal(size=400) * 0.5
+    u = board[:, 0]
+    capped = 0
+    for k in range(400):
+        state = RobotState.from_values(q, np.zeros(7),
+                                       _board_wrench(board, pressing[k], friction[k]), t=k * DT)
+        ctrl.step(state)
+        weights = a * (1.0 - a) ** (k - np.arange(k + 1))
+        weights[0] = (1.0 - a) ** k
+        along_f, pressing_f = weights @ friction[:k + 1], weights @ pressing[:k + 1]
+        coefficient = min(along_f / pressing_f, 0.8)
+        capped += coefficient == 0.8
+        np.testing.assert_allclose(ctrl.friction.force, coefficient * pressing[k] * u,
+                                   rtol=1e-9, atol=1e-12)
+    assert 50 < capped < 200  # both sides of the cap were exercised
+
+
+def test_the_feedforward_follows_a_step_of_the_pressing_force_at_once(robot) -> None:
+    """Coulomb friction ``mu N`` moves with the normal force in the same instant: with the
+    board's friction coefficient steady at 0.7, a step of the pressing force from 10 to 14 N
+    changes the fed-forward friction to 0.7 x 14 N on that very cycle (what the wrench filter
+    only reaches after tens of cycles), so it cancels the friction's response to the normal
+    force, whose lag makes the contact chatter at period 2 (docs/formulation.md)."""
+    from qpwipe.robot.state import RobotState
+
+    ctrl, q, board = _sliding_contact(robot)
+    for k in range(300):
+        pressing = 10.0 if k < 200 else 14.0
+        state = RobotState.from_values(q, np.zeros(7),
+                                       _board_wrench(board, pressing, 0.7 * pressing), t=k * DT)
+        ctrl.step(state)
+        magnitude = float(np.linalg.norm(ctrl.friction.force))
+        assert magnitude == pytest.approx(0.7 * pressing, rel=1e-9), k
+        np.testing.assert_allclose(ctrl.friction.force / magnitude, board[:, 0], atol=1e-12)
+
+
+def test_the_scale_is_the_latest_force_and_the_coefficient_the_filtered_one() -> None:
+    """With a filtered coefficient of 0.4 (steady history) and a latest pressing force of 0 or
+    below, nothing is fed forward; with a latest force of 25 N, 0.4 x 25 N."""
+    ff = FrictionFeedforward(DT, friction_max_coefficient=1.0)
+    v = np.array([0.1, 0.0, 0.0])
+    steady = _wrench(10.0, np.array([4.0, 0.0, 0.0]))
+    for _ in range(2000):
+        ff.update(steady, N, v, active=True)
+    np.testing.assert_allclose(ff.force, [4.0, 0.0, 0.0], rtol=1e-12)
+    off = _wrench(-1.0, np.array([4.0, 0.0, 0.0]))
+    assert not ff.update(off, N, v, active=True).any()
+    ff.reset()
+    for _ in range(2000):
+        ff.update(steady, N, v, active=True)
+    latest = _wrench(25.0, np.array([4.0, 0.0, 0.0]))
+    coefficient = (ff.wrench[0] + ff.filter_alpha * (latest[0] - ff.wrench[0])) / -(
+        ff.wrench[2] + ff.filter_alpha * (latest[2] - ff.wrench[2]))
+    np.testing.assert_allclose(ff.update(latest, N, v, active=True),
+                               [coefficient * 25.0, 0.0, 0.0], rtol=1e-12)

@@ -3,8 +3,6 @@ prepared write."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -13,9 +11,6 @@ from qpwipe.control._jit import compiled
 from qpwipe.control.parameters import Field, Parameters
 from qpwipe.control.tasks.force import NormalForceTask
 from qpwipe.control.tasks.tracking import CartesianTrackingTask
-
-if TYPE_CHECKING:
-    from qpwipe.control.controller import Controller
 
 
 @compiled(void(F1, IR1, R1))
@@ -60,6 +55,14 @@ class ContactSwitch:
     path runs no checks and a handful of Python operations, where each numpy call costs
     3-20 µs when its code has not run for seconds.
 
+    Args:
+        tracking, force: The controller's tracking and force tasks, whose buffers are views
+            of ``buffer``.
+        buffer: The controller's buffer of built-in parts
+            (:attr:`~qpwipe.control.controller.Controller.parts_buffer`).
+        rotation: The board frame in the base frame (3, 3), checked by the caller.
+        contact_weights: The tracking axis weights in contact (6,), checked by the caller.
+
     Attributes:
         rotation: The board frame in the base frame (3, 3), checked.
         contact_weights: The tracking axis weights in contact (6,), checked.
@@ -72,7 +75,8 @@ class ContactSwitch:
     __slots__ = ("_buffer", "_enter_indices", "_enter_values", "_force", "_leave_indices",
                  "_leave_values", "contact_weights", "normal", "rotation")
 
-    def __init__(self, controller: Controller, rotation: NDArray[np.float64],
+    def __init__(self, tracking: CartesianTrackingTask, force: NormalForceTask,
+                 buffer: NDArray[np.float64], rotation: NDArray[np.float64],
                  contact_weights: NDArray[np.float64]) -> None:
         normal = rotation[:, 2]
         self.rotation = rotation
@@ -80,8 +84,7 @@ class ContactSwitch:
         self.normal = normal / float(np.linalg.norm(normal))
         for array in (self.rotation, self.contact_weights, self.normal):
             array.setflags(write=False)  # what the switch was prepared with: a snapshot
-        self._buffer = controller.parts_buffer
-        tracking, force = controller.tracking, controller.force
+        self._buffer = buffer
         self._force = force
         T, F = CartesianTrackingTask, NormalForceTask
         # entering: the board's selection, the normal, active; the desired force goes last

@@ -20,14 +20,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable
-from typing import Any, cast
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
 from qpwipe._validation import finite_vector, nonnegative_float
-from qpwipe.control.assembly import CORE, PARTS, add_objective, assemble, finish
+from qpwipe.control.added import AddedLimit, AddedTask, assemble_added, checked_part
+from qpwipe.control.assembly import CORE, PARTS, assemble, finish
 from qpwipe.control.config import ControllerConfig
 from qpwipe.control.contact import ContactSwitch
 from qpwipe.control.diagnostics import SCALAR_FIELDS, StepDiagnostics
@@ -44,7 +44,7 @@ from qpwipe.control.tasks import (
     RegularizationTask,
     Task,
 )
-from qpwipe.control.tasks.task import checked_objective, is_rows_function, rows_residual
+from qpwipe.control.tasks.task import rows_residual
 from qpwipe.control.tasks.tracking import check_axis_weights
 from qpwipe.control.torque_map import COMMAND, safe_torque
 from qpwipe.errors import QpwipeValueError, TaskNotFound
@@ -133,8 +133,8 @@ class Controller:
         """Every task by name: the built-in ones, then those added."""
         self.limits: dict[str, Limit] = {}
         """The limits added, by name (the joint and torque limits are always there)."""
-        self._extra_tasks: list[tuple[Task, Any]] = []
-        self._limit_rows: list[tuple[Limit, Any, tuple[NDArray[np.float64], ...]]] = []
+        self._extra_tasks: list[AddedTask] = []
+        self._limit_rows: list[AddedLimit] = []
         self._own_solver = solver is None
         self.solver: QPSolver = (
             solver if solver is not None else ProxQPSolver(N_VARIABLES, N_DDQ, cfg.solver)
@@ -154,7 +154,7 @@ class Controller:
         diag.acceleration_lower_active = self._active[3]
         self._state_checker = StateChecker(limits_of_robot, cfg.state_limit_tolerance_rad)
         for limit in limits:
-            _checked_part(limit, Limit, self.limits)
+            checked_part(limit, Limit, self.limits)
             self.limits[limit.name] = limit
         self._size_problem()
         for task in tasks:
@@ -199,7 +199,7 @@ class Controller:
             QpwipeValueError: not a Task, its name is taken, or its ``rows_function`` is not
                 compiled for :data:`~qpwipe.control.tasks.task.ROWS_SIGNATURE`.
         """
-        rows = _checked_part(task, Task, self.tasks)
+        rows = checked_part(task, Task, self.tasks)
         self.tasks[task.name] = task
         self._extra_tasks.append((task, rows))
 
@@ -225,7 +225,7 @@ class Controller:
             QpwipeValueError: not a Limit, its name is taken, its ``rows_function`` is not
                 compiled for ``LIMIT_ROWS_SIGNATURE``, or the solver was given.
         """
-        _checked_part(limit, Limit, self.limits)
+        checked_part(limit, Limit, self.limits)
         if not self._own_solver:
             raise QpwipeValueError(
                 "add_limit: this controller's solver was given to it and has a fixed size; "
@@ -291,7 +291,7 @@ class Controller:
         R = check_rotation("board_rotation", board_rotation)
         weights = (np.array([1.0, 1.0, 0.0, 1.0, 1.0, 1.0]) if axis_weights is None
                    else check_axis_weights(axis_weights))
-        return ContactSwitch(self, R, weights)
+        return ContactSwitch(self.tracking, self.force, self.parts_buffer, R, weights)
 
     @property
     def in_contact(self) -> bool:
@@ -408,7 +408,7 @@ class Controller:
         assemble(state.q, state.dq, state.f_ext, terms.pinocchio_addresses, terms.buffer,
                  self.parts_buffer, problem.buffer)
         if self._extra_tasks or self._limit_rows:
-            self._assemble_added(state)
+            assemble_added(self._extra_tasks, self._limit_rows, terms, problem, state, self._dt)
         t2 = time.perf_counter_ns()
         result = self.solver.solve(problem)
         diag = self.diagnostics
@@ -446,27 +446,6 @@ class Controller:
         return self.command.tau_total
 
     # ----------------------------------------------------------------- internals
-    def _assemble_added(self, state: RobotState) -> None:
-        """The added tasks' rows into the cost and the added limits' rows after the torque
-        rows: compiled laws called directly, Python ones through their methods."""
-        terms, problem, dt = self.terms, self.problem, self._dt
-        q, dq, f_ext = state.q, state.dq, state.f_ext
-        for task, rows in self._extra_tasks:
-            if rows is not None:
-                rows(task.buffer, terms.buffer, q, dq, f_ext, dt, task.A, task.b, task.w)
-                add_objective(problem.buffer, task.A, task.b, task.w)
-            else:
-                objective = task.compute_qp_objective(terms, state, dt)
-                add_objective(problem.buffer, *checked_objective(task.name, objective))
-        for limit, rows, (C, lower, upper) in self._limit_rows:
-            if rows is not None:
-                rows(limit.buffer, terms.buffer, q, dq, f_ext, dt, C, lower, upper)
-            else:
-                inequalities = limit.compute_qp_inequalities(terms, state, dt)
-                C[...] = inequalities.C
-                lower[...] = inequalities.l
-                upper[...] = inequalities.u
-
     def _safe_torque(self, state: RobotState) -> None:
         safe_torque(state.dq, self.config.safe_damping, self.terms.g, self.torque_bounds.buffer,
                     self._command_buffer)
@@ -495,20 +474,3 @@ class Controller:
             self._limit_rows.append((limit, type(limit).rows_function, views))
             row += limit.rows
 
-
-def _checked_part(part: Any, kind: type, registry: dict[str, Any]) -> Any:
-    """``part``'s compiled law (or None), once it is checked to be a ``kind`` of a new name
-    whose law, if any, has the rows signature; else raise naming what is wrong."""
-    what = kind.__name__
-    if not isinstance(part, kind):
-        raise QpwipeValueError(f"a {what.lower()} must be a {what}, got {type(part).__name__}")
-    part = cast(Task | Limit, part)
-    if part.name in registry:
-        raise QpwipeValueError(f"a {what.lower()} named {part.name!r} already exists")
-    rows = type(part).rows_function
-    if rows is not None and not is_rows_function(rows):
-        raise QpwipeValueError(
-            f"{what.lower()} {part.name!r}: rows_function must be compiled for ROWS_SIGNATURE "
-            "(qpwipe.control.tasks.task), or None for the Python path"
-        )
-    return rows
