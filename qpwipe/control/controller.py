@@ -18,6 +18,7 @@ robot the torque without gravity).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterable
 
@@ -152,6 +153,7 @@ class Controller:
         diag.torque_upper_active, diag.torque_lower_active = self._active[0], self._active[1]
         diag.acceleration_upper_active = self._active[2]
         diag.acceleration_lower_active = self._active[3]
+        diag.added_residuals = self._added_residuals
         self._state_checker = StateChecker(limits_of_robot, cfg.state_limit_tolerance_rad)
         for limit in limits:
             checked_part(limit, Limit, self.limits)
@@ -213,7 +215,6 @@ class Controller:
             )
         del self.tasks[name]
         self._extra_tasks = [(t, rows) for t, rows in self._extra_tasks if t is not task]
-        self.diagnostics.extra_residuals.pop(name, None)
         return task
 
     def add_limit(self, limit: Limit) -> None:
@@ -360,7 +361,6 @@ class Controller:
         safe = self.command.safe
         diag = self.diagnostics
         scalars = {name: getattr(diag, name) for name in SCALAR_FIELDS}
-        extra_residuals = dict(diag.extra_residuals)
         try:
             if reference is None:
                 pose = self.robot.tool_pose(state.q)
@@ -379,8 +379,6 @@ class Controller:
             self.command.safe = safe
             for name, value in scalars.items():
                 setattr(diag, name, value)
-            diag.extra_residuals.clear()
-            diag.extra_residuals.update(extra_residuals)
 
     # ----------------------------------------------------------------- the 1 kHz path
     def check_state(self, state: RobotState) -> None:
@@ -422,9 +420,6 @@ class Controller:
                    self._active)
             self.command.safe = False
             diag.safe_fallback = False
-            if self._extra_tasks:
-                for task, _ in self._extra_tasks:
-                    diag.extra_residuals[task.name] = rows_residual(task.A, task.b, task.w, x)
         else:
             diag.failures += 1
             diag.safe_fallback = True
@@ -446,6 +441,14 @@ class Controller:
         return self.command.tau_total
 
     # ----------------------------------------------------------------- internals
+    def _added_residuals(self) -> dict[str, float]:
+        """The added tasks' residuals at the last step's solution (NaN after a failed solve),
+        computed when asked rather than every cycle."""
+        solved = self.diagnostics.status is SolveStatus.SOLVED
+        x = self.solver.result.x
+        return {task.name: float(rows_residual(task.A, task.b, task.w, x)) if solved else math.nan
+                for task, _ in self._extra_tasks}
+
     def _safe_torque(self, state: RobotState) -> None:
         safe_torque(state.dq, self.config.safe_damping, self.terms.g, self.torque_bounds.buffer,
                     self._command_buffer)

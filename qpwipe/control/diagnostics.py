@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,7 +37,8 @@ class StepDiagnostics:
         results: The built-in tasks' residuals, the force error and the QP's normal force, in
             the order of :data:`qpwipe.control.assembly.RESULTS_NAMES` (read them by name
             through the properties below).
-        extra_residuals: The residuals of the tasks added to the controller, by name.
+        added_residuals: What computes the residuals of the tasks added to the controller,
+            by name, when :attr:`extra_residuals` is read (the controller sets it).
 
     The arrays are the controller's own (views, written in place by each step); the
     residuals and forces in ``results`` are those of the last successful solve.
@@ -63,7 +65,14 @@ class StepDiagnostics:
     results: NDArray[np.float64] = field(
         default_factory=lambda: np.zeros(len(RESULTS_NAMES))
     )
-    extra_residuals: dict[str, float] = field(default_factory=dict)
+    added_residuals: Callable[[], dict[str, float]] | None = field(default=None, repr=False)
+
+    @property
+    def extra_residuals(self) -> dict[str, float]:
+        """The residuals of the tasks added to the controller, by name, at the last step's
+        solution (NaN after a failed solve): computed when read, so that an added task costs
+        the step nothing after the solve."""
+        return self.added_residuals() if self.added_residuals is not None else {}
 
     @property
     def task_residuals(self) -> dict[str, float]:
