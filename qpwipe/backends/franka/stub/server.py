@@ -96,7 +96,7 @@ class RobotStub:
         self._failure: BaseException | None = None
 
         self._settings = RobotSettings(self.model.pad.offset_m)
-        self._arm = Arm(self.model)
+        self._arm = Arm(self.model, self.stats)
         self._motion = TorqueMotion(
             self.config.lost_command_limit, self.model.limits, self._arm, self.stats, self._log
         )
@@ -105,7 +105,7 @@ class RobotStub:
         )
         self._tcp = CommandChannel(self.config, self.stats, self._log, requests)
         self._udp = UdpChannel(self.stats, self._log)
-        self._encoder = RobotStateEncoder(self.model, self.ee)
+        self._encoder = RobotStateEncoder(self.model, self.ee, self.config.force_reading)
         self._schedule = TickSchedule(
             self.config.spin_us, self.config.sleep_chunk_us, self.stats, self._log
         )
