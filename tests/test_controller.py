@@ -238,8 +238,17 @@ def test_failed_solve_returns_the_safe_rate_limited_torque(robot, monkeypatch) -
     g = robot.gravity(robot.q_home)
     assert ctrl.command.safe and ctrl.diagnostics.failures == 1
     assert np.all(np.isfinite(tau))
-    # damping wants -5 * 0.3 = -1.5 N m above gravity; the rate limit allows 0.95 N m
-    np.testing.assert_allclose(tau - g, -0.95, atol=1e-12)
+    # the braking hold (qpwipe.control.safe_stop) from rest's command: what it wants above
+    # gravity, M ddq + C dq - d dq with ddq = -dq / brake_time, clipped to the rate limit
+    cfg, dq = ctrl.config, state.dq
+    data = robot.model.createData()
+    M = pin.crba(robot.model, data, robot.q_home)
+    M = np.triu(M) + np.triu(M, 1).T
+    coriolis = pin.rnea(robot.model, data, robot.q_home, dq, np.zeros(7)) - g
+    damping = np.minimum(cfg.safe_damping, 0.2 * np.diag(M) / cfg.dt)
+    wanted = M @ (-dq / cfg.safe_brake_time_s) + coriolis - damping * dq
+    np.testing.assert_allclose(tau - g, np.clip(wanted, -0.95, 0.95), atol=1e-12)
+    assert np.count_nonzero(np.abs(wanted) > 0.95) >= 4  # the rate limit binds
 
 
 def test_weights_and_gains_by_task_name(robot) -> None:

@@ -287,11 +287,12 @@ def test_a_force_reading_stuck_at_zero_faults_within_50_ms_of_the_bound_below_15
     50 ms (1 ms here), the pad's true force peaks below 1.5 times the wipe force (13.7 N on
     the default felt, 10.2 N on a board 9 times softer; 196 N without the guard, before the
     descent's own 3 cm miss), and the arm holds: every command after the fault is the safe
-    hold, and the pad comes off the load."""
+    hold, which brakes the arm and lets the pad come off the load (below the contact
+    threshold from 50 ms after the fault, at rest and off the board 0.6 s after it)."""
     sim = MujocoBackend(SceneConfig(robot_meshes=False, contact_solref=solref))
     cfg = WipingConfig(**QUICK)
     behaviour = WipingBehaviour(Controller(robot), BOARD, cfg)
-    run = guarded_run(behaviour, ZeroForceReading(sim), sim, max_s=6.0)
+    run = guarded_run(behaviour, ZeroForceReading(sim), sim, max_s=6.0, hold_s=0.65)
     reason = behaviour.fault_reason
     assert reason is not None and reason.startswith("missing-force guard"), reason
     a = run.arrays()
@@ -304,10 +305,11 @@ def test_a_force_reading_stuck_at_zero_faults_within_50_ms_of_the_bound_below_15
     assert a["true_force"].max() <= 1.5 * cfg.wipe_force_n
     after = a["t"] >= t_fault
     assert np.all(a["safe"][after]) and not np.any(a["safe"][~after])
-    assert a["t"][-1] >= t_fault + 0.29
-    last = a["t"] >= t_fault + 0.25
-    assert a["true_force"][last].max() < 1.0
-    assert np.abs(a["dq"][last]).max() < 0.05
+    assert a["t"][-1] >= t_fault + 0.64
+    assert a["true_force"][a["t"] >= t_fault + 0.05].max() < cfg.contact_threshold_n
+    last = a["t"] >= t_fault + 0.6
+    assert a["true_force"][last].max() < 0.5
+    assert np.abs(a["dq"][last]).max() < 0.01
 
 
 @pytest.mark.parametrize("threshold_n", [100.0, 50.0])
@@ -411,11 +413,11 @@ def test_a_joint_near_its_velocity_limit_faults_before_the_limit(robot) -> None:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "the safe hold (gravity and joint damping, rate-limited from the last command) releases "
-    "the QP's braking: on the FR3, joint 2 reaches 122 % of its limit 36 ms after this fault "
-    "(a solver failure at speed does the same: 114 % with the default velocity_margin, a "
-    "likely cause of issue 17's lap_duration_s = 0.05 row); a stop that keeps the QP's limits "
-    "would hold it"))
+    "the state at this fault cannot be braked within the torque-rate limit: the QP (velocity "
+    "margin 0) accelerates joint 2 at ~30 rad/s^2 with tau_d = +28 N m when the guard fires, "
+    "and at 0.95 N m per cycle the command needs ~29 ms to reach 0, while joint 2 gains "
+    "~0.7 rad/s (125 % of its limit; the braking hold cannot do better). The fix belongs in "
+    "the QP: a velocity bound that keeps every motion brakeable within the torque-rate limit"))
 def test_the_hold_after_a_fault_at_speed_stays_within_the_velocity_limits(robot) -> None:
     run, _ = velocity_limit_run(robot)
     a = run.arrays()

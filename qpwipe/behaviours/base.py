@@ -63,7 +63,8 @@ class Behaviour(Protocol):
         ...
 
     def hold(self, state: RobotState) -> NDArray[np.float64]:
-        """The safe hold torque [N m] (gravity plus joint damping, within the rate limits)."""
+        """The safe hold torque [N m] (every joint braked to rest, then gravity, within the
+        rate limits)."""
         ...
 
     def warm_up(self, state: RobotState, steps: int = 3) -> None:

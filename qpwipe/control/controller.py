@@ -32,6 +32,7 @@ from qpwipe._validation import finite_vector, nonnegative_float, positive_float
 from qpwipe.control import _kernels
 from qpwipe.control._packed import Packed, PackedArray, PackedBool, PackedFloat
 from qpwipe.control.constraints import JointAccelerationBounds, TorqueBounds
+from qpwipe.control.safe_stop import SafeStop
 from qpwipe.control.solver import ProxQPSolver, QPProblem, QPSolver, SolverSettings, SolveStatus
 from qpwipe.control.tasks import (
     FORCE_INDEX,
@@ -75,6 +76,8 @@ class ControllerConfig:
             friction feedforward estimates its coefficient (0 = off); the feedforward's scale
             is the latest pressing force, and the force task uses the unfiltered measurement.
         safe_damping [N m s/rad]: joint damping of the safe hold torque.
+        safe_brake_time_s [s]: time constant of the safe hold's braking of every joint to
+            rest (:class:`~qpwipe.control.safe_stop.SafeStop`).
         position_margin_rad [rad], velocity_margin [-], braking_fraction [-],
             torque_margin [-], rate_margin [-]: margins of the hard limits.
         state_limit_tolerance_rad [rad]: how far beyond a position limit a state may be
@@ -106,6 +109,7 @@ class ControllerConfig:
     sliding_speed_m_s: float = 1e-3
     wrench_filter_hz: float = 30.0
     safe_damping: float = 5.0
+    safe_brake_time_s: float = 0.05
     position_margin_rad: float = 0.02
     velocity_margin: float = 0.05
     braking_fraction: float = 0.5
@@ -125,6 +129,7 @@ class ControllerConfig:
         ):
             nonnegative_float(name, getattr(self, name))
         positive_float("max_force_n", self.max_force_n)
+        positive_float("safe_brake_time_s", self.safe_brake_time_s)
         if self.regularization_weight <= 0.0:
             raise QpwipeValueError(
                 "regularization_weight must be > 0: it keeps the QP strictly convex"
@@ -375,6 +380,8 @@ class Controller(Packed):
             limits, cfg.dt, cfg.position_margin_rad, cfg.velocity_margin, cfg.braking_fraction
         )
         self.torque_bounds = TorqueBounds(limits, cfg.dt, cfg.torque_margin, cfg.rate_margin)
+        self._safe_stop = SafeStop(limits, self.torque_bounds, cfg.safe_brake_time_s,
+                                   cfg.safe_damping, cfg.dt)
         self.problem = QPProblem(N_VARIABLES, N_DDQ)
         self.solver: QPSolver = (
             solver if solver is not None else ProxQPSolver(N_VARIABLES, N_DDQ, cfg.solver)
@@ -653,7 +660,8 @@ class Controller(Packed):
         return self.command.tau_total
 
     def hold(self, state: RobotState) -> NDArray[np.float64]:
-        """Safe hold torque: gravity plus joint damping, within the torque and rate limits.
+        """Safe hold torque: every joint braked to rest through the arm's dynamics, then held
+        against gravity, within the torque and rate limits (:mod:`qpwipe.control.safe_stop`).
 
         Returns the total torque [N m]; ``self.command.safe`` is True.
         """
@@ -785,13 +793,7 @@ class Controller(Packed):
 
     def _safe_torque(self, state: RobotState) -> None:
         terms = self.terms
-        tau_d = -self.config.safe_damping * state.dq
-        step = self.torque_bounds.max_step
-        np.clip(tau_d, self.tau_d_prev - step, self.tau_d_prev + step, out=tau_d)
-        tau = terms.g + tau_d
-        tmax = self.torque_bounds.tau_max
-        np.clip(tau, -tmax, tmax, out=tau)
+        tau = self._safe_stop.torque(terms.M, terms.h, terms.g, state.dq, self.tau_d_prev)
         self.command.set_total(tau, terms.g)
         self.command.safe = True
         np.copyto(self.tau_d_prev, self.command.tau_without_gravity)
-

@@ -26,5 +26,6 @@ class TorqueController(Protocol):
         ...
 
     def hold(self, state: RobotState) -> NDArray[np.float64]:
-        """Compute the safe hold torque (gravity plus joint damping, within torque-rate limits)."""
+        """Compute the safe hold torque (every joint braked to rest, then gravity, within the
+        torque and rate limits)."""
         ...
