@@ -12,6 +12,8 @@ that machine noise hits all of them alike:
   of one row (a damping of joint 4, :class:`ElbowDamping`), whose law is compiled (it runs on
   the built-ins' path) or Python (``compute_jacobian``/``compute_target``): what a task of
   your own adds to the step.
+* ``tsid``: TSID's formulation of the same QP (``benchmarks/tsid_variant.py``) on qpwipe's own
+  states, replayed; skipped, with the reason printed, where TSID is not installed.
 
 The plant is a Pinocchio forward-dynamics Panda whose pad presses on a board (a stiff spring
 with regularised Coulomb friction, mu = 0.5) while the controller wipes the seed's circle at
@@ -34,6 +36,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -174,6 +177,22 @@ def make_variants(robot: RobotModel, q0: np.ndarray, rotation: np.ndarray) -> li
     return variants
 
 
+def add_tsid_variant(variants: list[Variant], robot: RobotModel,
+                     rotation: np.ndarray) -> str | None:
+    """Append the TSID peer, replaying the first variant's (qpwipe's) states; returns why it
+    was skipped, or None."""
+    from tsid_variant import ReplayPlant, TsidUnavailable, build_peer
+
+    try:
+        peer = build_peer(robot, rotation, in_contact=True)
+    except TsidUnavailable as exc:
+        print(f"tsid row skipped: {exc}")
+        return str(exc)
+    plant: Any = ReplayPlant(variants[0].plant)
+    variants.append(Variant("tsid", peer.step, peer.set_reference, plant, peer))
+    return None
+
+
 def percentiles_us(samples_ns: list[int]) -> dict[str, float]:
     a = np.asarray(samples_ns, dtype=float) * 1e-3
     return {
@@ -200,6 +219,7 @@ def run(cycles: int, block: int, warmup: int) -> dict[str, object]:
     profile = TrapezoidalProfile(0.0, circle.length * laps, laps * lap_time)
     reference = PathTrajectory(circle, profile, t_start=0.2)
     variants = make_variants(robot, q0, rotation)
+    tsid_skipped = add_tsid_variant(variants, robot, rotation)
     p, v, a = np.zeros(3), np.zeros(3), np.zeros(3)
     states = {var.name: var.plant.read() for var in variants}
     done = 0
@@ -258,6 +278,10 @@ def run(cycles: int, block: int, warmup: int) -> dict[str, object]:
         "compiled": p50["qpwipe+compiled-row"] - p50["qpwipe"],
         "python": p50["qpwipe+python-row"] - p50["qpwipe"],
     }
+    tsid_stats = results["variants"].get("tsid")  # type: ignore[attr-defined]
+    results["tsid_ratio"] = (base["p50"] / tsid_stats["p50"]) if tsid_stats else None
+    results["tsid_ratio_is"] = "qpwipe p50 / tsid p50 on the same states (below 1: qpwipe faster)"
+    results["tsid_skipped"] = tsid_skipped
     final = states["qpwipe"]
     results["qpwipe_final_force_n"] = float(-final.f_ext[2])
     return results
@@ -281,6 +305,10 @@ def print_table(results: dict[str, object]) -> None:
     assert isinstance(added, dict)
     print(f"a one-row task of one's own adds to the median step: {added['compiled']:.1f} µs "
           f"(compiled law), {added['python']:.1f} µs (Python)")
+    if results.get("tsid_ratio") is not None:
+        print(f"qpwipe / TSID p50: {results['tsid_ratio']:.2f} (same states)")
+    else:
+        print(f"TSID: skipped ({results.get('tsid_skipped')})")
     print(f"machine: {results['machine']}")
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpwipe.control.limits import TorqueBounds
-from qpwipe.control.torque_map import COMMAND, safe_torque, solution_torque, torque_rows
+from qpwipe.control.torque_map import COMMAND, solution_torque, torque_rows
 from qpwipe.robot.dynamics import DynamicsTerms
 from qpwipe.robot.limits import PANDA_LIMITS
 from tests.conftest import random_configuration
@@ -55,20 +55,3 @@ def test_the_solution_torque_is_clipped_to_its_bounds_and_remembered() -> None:
     np.testing.assert_array_equal(active[0], tau >= bounds.upper - 1e-6)
     np.testing.assert_array_equal(active[1], tau <= bounds.lower + 1e-6)
     assert active[:2].any()  # random rows leave the 1 N m window somewhere
-
-
-def test_the_safe_torque_is_damping_within_the_rate_and_torque_limits() -> None:
-    bounds = TorqueBounds(PANDA_LIMITS, DT)
-    command = np.zeros(COMMAND.size)
-    g = np.array([0.0, -20.0, 1.0, 15.0, 0.0, 2.0, 0.0])
-    prev = np.array([0.0, 0.5, -0.5, 0.0, 0.2, 0.0, 0.0])
-    bounds.tau_d_prev = prev
-    dq = np.array([0.3, -0.1, 0.0, 0.05, -2.0, 0.0, 0.01])
-    safe_torque(dq, 5.0, g, bounds.buffer, command)
-    step = bounds.max_step
-    tau = np.clip(g + np.clip(-5.0 * dq, prev - step, prev + step), -bounds.tau_max,
-                  bounds.tau_max)
-    views = COMMAND.views(command)
-    np.testing.assert_allclose(views["tau_total"], tau, atol=1e-12)
-    np.testing.assert_allclose(bounds.tau_d_prev, tau - g, atol=1e-12)
-    assert abs(views["tau_without_gravity"][0] - prev[0]) == step[0]  # the rate limit acts

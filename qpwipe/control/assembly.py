@@ -39,7 +39,7 @@ from qpwipe.control.tasks.regularization import (
 from qpwipe.control.tasks.task import N_DDQ, N_VARIABLES, Task, accumulate_rows, rows_residual
 from qpwipe.control.tasks.tracking import TRACKING, TRACKING_ROWS, tracking_rows
 from qpwipe.control.torque_map import COMMAND, solution_torque, torque_rows
-from qpwipe.robot.dynamics import TERMS, frame_terms_inline
+from qpwipe.robot.dynamics import TERMS, frame_terms_from_addresses
 
 N, NX = N_DDQ, N_VARIABLES
 RESULTS_NAMES = (
@@ -131,7 +131,7 @@ def assemble(
         raise ValueError("assemble needs q, dq (7,), f_ext (6,), the 8 Pinocchio addresses, the "
                          "TERMS and PARTS buffers and a QPProblem buffer of 8 variables and >= 7 "
                          "rows")
-    frame_terms_inline(pinocchio, dq, terms)
+    frame_terms_from_addresses(pinocchio, dq, terms)
     H = problem[0:NX * NX].reshape((NX, NX))
     g = problem[NX * NX:NX * NX + NX]
     start = NX * NX + NX

@@ -43,6 +43,8 @@ class ControllerConfig:
             friction feedforward estimates its coefficient (0 = off); the feedforward's scale
             is the latest pressing force, and the force task uses the unfiltered measurement.
         safe_damping [N m s/rad]: joint damping of the safe hold torque.
+        safe_brake_time_s [s]: time constant of the safe hold's braking of every joint to
+            rest (:class:`~qpwipe.control.safe_stop.SafeStop`).
         position_margin_rad [rad], velocity_margin [-], braking_fraction [-],
             torque_margin [-], rate_margin [-]: margins of the hard limits.
         state_limit_tolerance_rad [rad]: how far beyond a position limit a state may be
@@ -75,6 +77,7 @@ class ControllerConfig:
     sliding_speed_m_s: float = 1e-3
     wrench_filter_hz: float = 30.0
     safe_damping: float = 5.0
+    safe_brake_time_s: float = 0.05
     position_margin_rad: float = 0.02
     velocity_margin: float = 0.05
     braking_fraction: float = 0.5
@@ -95,6 +98,7 @@ class ControllerConfig:
         ):
             nonnegative_float(name, getattr(self, name))
         positive_float("max_force_n", self.max_force_n)
+        positive_float("safe_brake_time_s", self.safe_brake_time_s)
         if self.regularization_weight <= 0.0:
             raise QpwipeValueError(
                 "regularization_weight must be > 0: it keeps the QP strictly convex"

@@ -35,6 +35,7 @@ from qpwipe.control.diagnostics import SCALAR_FIELDS, StepDiagnostics
 from qpwipe.control.friction import FrictionFeedforward
 from qpwipe.control.limits import JointAccelerationBounds, Limit, TorqueBounds
 from qpwipe.control.reference import PoseReference
+from qpwipe.control.safe_stop import SafeStop
 from qpwipe.control.solver import ProxQPSolver, QPProblem, QPSolver, SolveStatus
 from qpwipe.control.tasks import (
     N_DDQ,
@@ -47,7 +48,7 @@ from qpwipe.control.tasks import (
 )
 from qpwipe.control.tasks.task import rows_residual
 from qpwipe.control.tasks.tracking import check_axis_weights
-from qpwipe.control.torque_map import COMMAND, safe_torque
+from qpwipe.control.torque_map import COMMAND
 from qpwipe.errors import QpwipeValueError, TaskNotFound
 from qpwipe.robot.dynamics import DynamicsTerms
 from qpwipe.robot.model import RobotModel
@@ -128,6 +129,9 @@ class Controller:
             cfg.dt, cfg.friction_compensation, cfg.friction_max_coefficient,
             cfg.sliding_speed_m_s, cfg.wrench_filter_hz, buffer=parts["friction"],
         )
+        self.safe_stop = SafeStop(limits_of_robot, cfg.safe_brake_time_s, cfg.safe_damping,
+                                  cfg.dt)
+        """The safe hold's braking law (:meth:`hold`, and a failed solve's fallback)."""
         self.tasks: dict[str, Task] = {
             t.name: t for t in (self.tracking, self.force, self.posture, self.regularization)
         }
@@ -431,7 +435,8 @@ class Controller:
         return self.command.tau_total
 
     def hold(self, state: RobotState) -> NDArray[np.float64]:
-        """Safe hold torque: gravity plus joint damping, within the torque and rate limits.
+        """Safe hold torque: every joint braked to rest through the arm's dynamics, then held
+        against gravity, within the torque and rate limits (:mod:`qpwipe.control.safe_stop`).
 
         Returns the total torque [N m]; ``self.command.safe`` is True.
         """
@@ -450,8 +455,8 @@ class Controller:
                 for task, _ in self._extra_tasks}
 
     def _safe_torque(self, state: RobotState) -> None:
-        safe_torque(state.dq, self.config.safe_damping, self.terms.g, self.torque_bounds.buffer,
-                    self._command_buffer)
+        self.safe_stop.torque(self.terms.buffer, state.dq, self.torque_bounds.buffer,
+                              self._command_buffer)
         self.command.safe = True
 
     def _size_problem(self) -> None:

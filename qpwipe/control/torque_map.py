@@ -9,15 +9,15 @@ From the rigid-body dynamics with the measured contact wrench (docs/formulation.
 (:func:`torque_rows`), with ``f_fric`` the friction feedforward (:mod:`qpwipe.control.friction`)
 and ``n`` the board normal. The torque limits bound these rows; after the solve,
 :func:`solution_torque` computes ``tau`` and clips it to the torque bounds (the solver meets
-them to its tolerance, the clip makes them exact). :func:`safe_torque` is the fallback: gravity
-plus joint damping, within the same limits.
+them to its tolerance, the clip makes them exact). The safe hold, the fallback, is
+:mod:`qpwipe.control.safe_stop`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from qpwipe._compiled import B2, F1, F2, R1, R2, F, Layout, void
+from qpwipe._compiled import B2, F1, F2, R1, R2, Layout, void
 from qpwipe.control._jit import compiled
 from qpwipe.control.limits.torque import TORQUE_BOUNDS
 from qpwipe.control.parameters import offsets
@@ -89,28 +89,3 @@ def solution_torque(
         bounds[_B.tau_d_prev + i] = t - g
         active[0, i] = t >= upper - _ACTIVE_TOLERANCE
         active[1, i] = t <= lower + _ACTIVE_TOLERANCE
-
-
-@compiled(void(R1, F, R1, F1, F1))
-def safe_torque(
-    dq: np.ndarray, damping: float, gravity: np.ndarray, bounds: np.ndarray,
-    command: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """The safe hold torque into ``command``: ``tau = g + clip(-damping dq, tau_d_prev +- step)``
-    clipped to ``+-tau_max`` [N m] (``damping`` [N m s/rad]; the limits and ``tau_d_prev`` from
-    ``bounds``, whose ``tau_d_prev`` it then updates)."""
-    if (dq.shape[0] != N or gravity.shape[0] != N or bounds.shape[0] != _BOUNDS_SIZE
-            or command.shape[0] != _COMMAND_SIZE):
-        raise ValueError("safe_torque needs dq, gravity (7,), the TORQUE_BOUNDS and COMMAND "
-                         "buffers")
-    for i in range(N):
-        previous = bounds[_B.tau_d_prev + i]
-        step = bounds[_B.max_step + i]
-        tau_max = bounds[_B.tau_max + i]
-        tau_d = min(max(-damping * dq[i], previous - step), previous + step)
-        g = gravity[i]
-        tau = min(max(g + tau_d, -tau_max), tau_max)
-        command[_C.tau_total + i] = tau
-        command[_C.gravity + i] = g
-        command[_C.tau_without_gravity + i] = tau - g
-        bounds[_B.tau_d_prev + i] = tau - g

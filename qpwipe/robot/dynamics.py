@@ -11,7 +11,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
-from qpwipe._compiled import F1, IR1, R1, Layout, compiled, void
+from qpwipe._compiled import A1, A2, F1, IR1, R1, Layout, compiled, void
 from qpwipe.errors import QpwipeValueError
 from qpwipe.robot.model import RobotModel
 
@@ -84,15 +84,34 @@ def pinocchio_arrays(addresses: np.ndarray) -> tuple[np.ndarray, ...]:  # pragma
     )
 
 
+# Pinocchio's data after computeAllTerms: M (upper triangle), nle, g, the joint Jacobians
+# (WORLD), and the tool's parent joint's placement (rotation, translation) and local spatial
+# velocity and acceleration, as views of Pinocchio's memory (any layout).
+PINOCCHIO_TYPES = (A2, A1, A1, A2, A2, A1, A1, A1)
+
+
 @njit(cache=True, nogil=True, inline="always")
-def frame_terms_inline(
+def frame_terms_from_addresses(
     addresses: np.ndarray, dq: np.ndarray, terms: np.ndarray
 ) -> None:  # pragma: no cover - compiled
-    """The body of :func:`frame_terms`, inlined where it is called (also by the controller's
+    """:func:`frame_terms_inline` on Pinocchio's arrays at ``addresses``
+    (:attr:`DynamicsTerms.pinocchio_addresses`), inlined where it is called (the controller's
     compiled assembly, :func:`qpwipe.control.assembly.assemble`)."""
     M_upper, nle, grav, J_world, oR_joint, op_joint, v_joint, a_joint = (
         pinocchio_arrays(addresses)
     )
+    frame_terms_inline(M_upper, nle, grav, J_world, oR_joint, op_joint, v_joint, a_joint, dq,
+                       terms)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def frame_terms_inline(
+    M_upper: np.ndarray, nle: np.ndarray, grav: np.ndarray, J_world: np.ndarray,
+    oR_joint: np.ndarray, op_joint: np.ndarray, v_joint: np.ndarray, a_joint: np.ndarray,
+    dq: np.ndarray, terms: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """The body of :func:`frame_terms`, inlined where it is called (also by the impedance
+    baseline's compiled cycle, which passes Pinocchio's arrays as views)."""
     M, h, g, J, drift, twist, position, rotation = terms_views(terms)
     jR_frame = terms[_T_FROT:_T_FROT + 9].reshape((3, 3))
     jp_frame = terms[_T_FPOS:_T_FPOS + 3]
@@ -163,7 +182,7 @@ def frame_terms(
     """
     if addresses.shape[0] != 8 or dq.shape[0] != N or terms.shape[0] != _TERMS_SIZE:
         raise ValueError("frame_terms needs the 8 addresses, dq of shape (7,) and a TERMS buffer")
-    frame_terms_inline(addresses, dq, terms)
+    frame_terms_from_addresses(addresses, dq, terms)
 
 
 
