@@ -9,7 +9,7 @@ DEMO_OUT ?= runs/demo
 # make demo VIDEO=0: no run.mp4 (the video is rendered after the run, from its log)
 VIDEO ?= 1
 
-.PHONY: demo test lint typecheck bench clean
+.PHONY: demo test test-fast lint typecheck bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# the unit tier for development: every test but the `slow` integration ones
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check qpwipe tests benchmarks examples

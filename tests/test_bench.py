@@ -67,6 +67,7 @@ def test_settings_differ_in_what_they_name() -> None:
     assert all(s.host_work_s is None for s in task_settings)
 
 
+@pytest.mark.slow
 def test_benchmark_writes_every_figure(tmp_path: Path, capsys) -> None:
     out = tmp_path / "loop.json"
     assert main(["--seconds", "2", "--rounds", "2", "--configs", "default", "one-sleep", "host",
@@ -129,6 +130,7 @@ def _signal_on_call(monkeypatch, owner: object, name: str, call: int, signum: in
     monkeypatch.setattr(owner, name, wrapped)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_during_a_run_ends_the_whole_benchmark(
     tmp_path: Path, capsys, monkeypatch, signum: int,
@@ -152,6 +154,7 @@ def test_a_signal_during_a_run_ends_the_whole_benchmark(
     assert "benchmark interrupted: 1 of 2 rounds" in printed
 
 
+@pytest.mark.slow
 def test_a_signal_between_runs_ends_the_benchmark_too(tmp_path: Path, capsys, monkeypatch
                                                       ) -> None:
     """A signal outside a loop run (here while the speed gauge of the second run is read) is
@@ -169,6 +172,7 @@ def test_a_signal_between_runs_ends_the_benchmark_too(tmp_path: Path, capsys, mo
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
+@pytest.mark.slow
 def test_a_signal_ends_the_franka_benchmark(tmp_path: Path, capsys, monkeypatch) -> None:
     """Through the stub: the client's loop stops on the signal, holds against the stub (which
     is still serving) and the next setting does not start."""
@@ -197,6 +201,7 @@ def test_unknown_settings_and_too_short_rounds_are_rejected(capsys) -> None:
         assert "error" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_franka_benchmark_through_the_stub(tmp_path: Path, capsys) -> None:
     """The hardware-path benchmark runs end to end (pylibfranka against qpwipe stub)."""
     import pytest
@@ -231,6 +236,7 @@ def _run_script(name: str, *args: str) -> dict:
     return json.loads(out.read_text())
 
 
+@pytest.mark.slow
 def test_sleep_wake_benchmark_runs(tmp_path: Path) -> None:
     results = _run_script("sleep_wake.py", "--cycles", "20", "--wait-us", "200",
                           "--json", str(tmp_path / "s.json"))
@@ -240,6 +246,7 @@ def test_sleep_wake_benchmark_runs(tmp_path: Path) -> None:
         assert 0.0 < stats["p50"] <= stats["max"]
 
 
+@pytest.mark.slow
 def test_step_latency_benchmark_runs(tmp_path: Path) -> None:
     results = _run_script("step_latency.py", "--cycles", "100", "--block", "50", "--warmup",
                           "10", "--json", str(tmp_path / "step.json"))
@@ -267,6 +274,7 @@ def test_cpu_steal_reads_proc_stat() -> None:
     assert again is not None and again >= first  # a counter since boot
 
 
+@pytest.mark.slow
 def test_first_cycle_benchmark_runs(tmp_path: Path) -> None:
     results = _run_script("first_cycle.py", "--trials", "1", "--cycles", "10",
                           "--json", str(tmp_path / "f.json"))
@@ -279,6 +287,7 @@ def test_first_cycle_benchmark_runs(tmp_path: Path) -> None:
     assert set(results["summary"]["warm-up"]) >= {"first_work_us_median", "first_cycle_misses"}
 
 
+@pytest.mark.slow
 def test_event_cycles_finds_the_cycles_that_logged_events() -> None:
     import dataclasses
 
@@ -321,6 +330,7 @@ def test_target_verdicts_apply_the_four_limits() -> None:
         assert not verdict[key]["met"] and not verdict["all_met"], bad
 
 
+@pytest.mark.slow
 def test_the_fixed_work_baseline_does_a_fixed_number_of_calls(monkeypatch) -> None:
     """Its work is counted in numpy calls, calibrated to about the asked time back to back:
     the same count every step, whatever the clock says."""

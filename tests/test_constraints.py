@@ -12,6 +12,7 @@ from qpwipe.robot.limits import PANDA_LIMITS
 DT = 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("side", [1.0, -1.0])
 def test_greedy_motion_never_crosses_position_or_velocity_limits(side: float) -> None:
     bounds = JointAccelerationBounds(PANDA_LIMITS, DT, position_margin_rad=0.0, velocity_margin=0.0)

@@ -34,6 +34,7 @@ def _check_limits(ctrl: Controller, state: RobotState, prev: np.ndarray) -> None
     np.testing.assert_allclose(ctrl.command.tau_without_gravity, tau - g, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_equation_of_motion_and_limits_hold_over_10000_random_states(robot) -> None:
     rng = np.random.default_rng(2024)
     ctrl = Controller(robot)
@@ -136,6 +137,7 @@ def _circle_reference(t: float, start: np.ndarray, radius: float, period: float)
     return centre + radius * e_r, radius * w * e_t, radius * dw * e_t - radius * w * w * e_r
 
 
+@pytest.mark.slow
 def test_free_space_circle_converges_below_a_millimetre(robot) -> None:
     ctrl = Controller(robot)
     plant = PinocchioBackend(robot, joint_damping=0.5)
@@ -159,6 +161,7 @@ def test_free_space_circle_converges_below_a_millimetre(robot) -> None:
     assert max(errors[-3000:]) < 1e-3
 
 
+@pytest.mark.slow
 def test_force_task_reaches_the_asked_force_on_a_spring_wall(robot) -> None:
     pose = robot.tool_pose(robot.q_home)
     wall_z = pose.translation[2] - 0.005
@@ -327,6 +330,7 @@ def test_vectorised_bounds_match_a_scalar_reference() -> None:
             assert lo[j] == pytest.approx(min(lw, u), rel=1e-9, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_warm_up_leaves_the_controller_as_it_was(robot) -> None:
     """A controller warmed up before its first step, and again halfway through a contact
     (integrators and the wrench filter running), answers every state as one never warmed up."""
@@ -521,6 +525,7 @@ def _wrench(board: np.ndarray, pressing_n: float, friction_n: float) -> np.ndarr
     return f
 
 
+@pytest.mark.slow
 def test_friction_feedforward_is_the_filtered_coefficient_times_the_latest_force(robot) -> None:
     """The fed-forward friction, on both paths, against an independent computation: the
     first-order filter in closed form over the whole history, ``w_k = (1 - a)^k x_0 +

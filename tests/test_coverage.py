@@ -73,6 +73,7 @@ def _brute_force_coverage(paths: list[BoardPath], mask: InkMask, radius: float) 
 # -- coverage of simple shapes ----------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SHAPES))
 def test_raster_covers_simple_shapes(name: str) -> None:
     mask = SHAPES[name]()
@@ -93,6 +94,7 @@ def test_separate_regions_get_their_own_passes() -> None:
     assert len(plan.transitions) == len(plan.passes) - 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["disc", "rectangle"])
 def test_spiral_covers(name: str) -> None:
     mask = SHAPES[name]()
@@ -130,6 +132,7 @@ EDGE_CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(EDGE_CASES))
 def test_path_stays_on_the_board(name: str) -> None:
     shape, settings = EDGE_CASES[name]
@@ -143,6 +146,7 @@ def test_path_stays_on_the_board(name: str) -> None:
         assert np.all(np.abs(points[:, 1]) <= 0.4 - r + 1e-9)
 
 
+@pytest.mark.slow
 def test_bulb_turns_respect_the_minimum_radius() -> None:
     settings = CoverageSettings(min_turn_radius_m=0.03)  # > half the 4 cm line spacing
     mask = InkRectangle((0.0, 0.0), (0.2, 0.15)).rasterize(CELL)
@@ -170,6 +174,7 @@ def _all_plans() -> list[CoveragePlan]:
     return plans
 
 
+@pytest.mark.slow
 def test_position_and_tangent_are_continuous_at_every_joint() -> None:
     eps = 1e-7
     joints = 0
@@ -357,6 +362,7 @@ def test_transition_slides_or_lifts_whichever_is_faster() -> None:
 
 @pytest.mark.parametrize("limits", [MotionLimits(0.1, 0.5), MotionLimits(0.15, 0.5),
                                     MotionLimits(0.25, 0.5), MotionLimits(0.3, 2.0)])
+@pytest.mark.slow
 def test_rectangle_time_within_1_3_of_the_lower_bound(limits: MotionLimits) -> None:
     mask = InkRectangle((0.0, 0.0), (0.30, 0.20)).rasterize(CELL)
     settings = CoverageSettings(pad_radius_m=PadGeometry().radius_m)
@@ -377,6 +383,7 @@ def test_lower_bound_counts_one_reversal_per_stroke() -> None:
     assert VelocityLimitedProfile(path, LIMITS).t_f >= expected
 
 
+@pytest.mark.slow
 def test_metrics_of_a_single_stroke() -> None:
     # A 0.2 m stroke with a 2.5 cm pad sweeps a stadium of 0.2 x 0.05 m plus a disc.
     path = PathBuilder((-0.1, 0.0), 0.0).line(0.2).build()
@@ -402,6 +409,7 @@ def test_settings_errors_name_the_field() -> None:
         MotionLimits(0.1, 0.0)
 
 
+@pytest.mark.slow
 def test_many_specks_are_all_planned_and_covered() -> None:
     rng = np.random.default_rng(3)
     grid = InkRectangle((0.0, 0.0), (0.6, 0.8)).rasterize(CELL).grid

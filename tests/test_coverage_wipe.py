@@ -45,6 +45,7 @@ def raster_run(tmp_path_factory):
     return scenario, result, out
 
 
+@pytest.mark.slow
 def test_a_raster_over_a_rectangle_meets_the_targets(raster_run) -> None:
     """Coverage >= 0.99 with the default scenario's tracking and force targets over the whole
     wipe (its U-turns included), no contact lost, within the limits, and the rectangle clean
@@ -67,6 +68,7 @@ def test_a_raster_over_a_rectangle_meets_the_targets(raster_run) -> None:
     assert phases == ["APPROACH", "DESCEND", "WIPE", "RETRACT", "RETURN", "DONE"]
 
 
+@pytest.mark.slow
 def test_the_simulator_and_the_planner_count_the_same_cells(raster_run) -> None:
     scenario, result, out = raster_run
     log = np.load(out / "log.npz")
@@ -88,6 +90,7 @@ def test_the_run_writes_the_cleaning_figures(raster_run) -> None:
     assert (out / "top_view.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_the_scenario_plan_is_the_behaviours() -> None:
     scenario = scenario_from_dict(RECTANGLE)
     plan = scenario_plan(scenario)
@@ -156,6 +159,7 @@ def _spans(phase: np.ndarray, value: int) -> list[tuple[int, int]]:
     return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
+@pytest.mark.slow
 def test_a_lift_leaves_the_board_between_two_blobs_and_wipes_the_second(monkeypatch) -> None:
     mask, plan, behaviour, backend, rows, built = _run_blobs("lift", monkeypatch)
     assert behaviour.done, behaviour.fault_reason
@@ -184,6 +188,7 @@ def test_a_lift_leaves_the_board_between_two_blobs_and_wipes_the_second(monkeypa
     assert np.all(wiped_t[labels != second] <= t[first_end])
 
 
+@pytest.mark.slow
 def test_a_slide_stays_in_contact_between_two_blobs(monkeypatch) -> None:
     _, _, behaviour, backend, rows, built = _run_blobs("slide", monkeypatch)
     assert behaviour.done, behaviour.fault_reason

@@ -145,6 +145,7 @@ def first_order(samples: np.ndarray, decay: float) -> np.ndarray:
     return out
 
 
+@pytest.mark.slow
 def test_estimate_agrees_with_the_contact_wrench_pressing_and_sliding(
     robot: RobotModel, tool_rotation: np.ndarray
 ) -> None:
@@ -248,6 +249,7 @@ def test_a_tool_mass_error_biases_the_estimate_by_the_missing_weight(
 # ------------------------------------------------------------------------------ noise
 
 
+@pytest.mark.slow
 def test_wrench_noise_has_the_configured_deviation(robot: RobotModel) -> None:
     config = estimated(force_noise_std_n=0.8, torque_noise_std_nm=0.06, seed=5)
     backend = MujocoBackend(scene(), config)
@@ -257,6 +259,7 @@ def test_wrench_noise_has_the_configured_deviation(robot: RobotModel) -> None:
     np.testing.assert_array_equal(hold(backend, robot.gravity, Q_HOME, 3000), samples)  # seeded
 
 
+@pytest.mark.slow
 def test_joint_torque_noise_goes_through_the_observer_and_the_jacobian(
     robot: RobotModel,
 ) -> None:
@@ -299,6 +302,7 @@ def move_in_free_space(
     return tau_ext, dqs, np.gradient(dqs, 1e-3, axis=0)
 
 
+@pytest.mark.slow
 def test_the_link_side_sensor_does_not_see_the_joint_losses(robot: RobotModel) -> None:
     # Damping, armature (the model has none) and 0.5 N m of dry friction, all before the
     # sensor: accelerating and moving, the estimate stays at zero.
@@ -326,6 +330,7 @@ def test_a_motor_side_reading_sees_the_joint_losses_as_external_torque(
 # ------------------------------------------------------------------------------ the ideal mode
 
 
+@pytest.mark.slow
 def test_the_ideal_mode_is_the_exact_contact_wrench_bit_for_bit(
     robot: RobotModel, tool_rotation: np.ndarray
 ) -> None:
@@ -393,6 +398,7 @@ def test_the_sensor_section_round_trips_through_the_scenario_file() -> None:
         scenario_from_dict({"sensor": {"mode": "exact"}})
 
 
+@pytest.mark.slow
 def test_the_cost_benchmark_runs(tmp_path) -> None:
     import json
     import subprocess

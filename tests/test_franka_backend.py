@@ -75,6 +75,7 @@ def hold(backend: FrankaBackend, model: RobotModel, command: TorqueCommand) -> R
     return state
 
 
+@pytest.mark.slow
 def test_backend_attributes(backend: FrankaBackend) -> None:
     assert backend.torque_convention is TorqueConvention.WITHOUT_GRAVITY
     assert backend.paces_itself is True
@@ -82,6 +83,7 @@ def test_backend_attributes(backend: FrankaBackend) -> None:
     assert not backend.motion_running
 
 
+@pytest.mark.slow
 def test_read_write_cycle(
     backend: FrankaBackend, model: RobotModel, stub_proc: StubProcess
 ) -> None:
@@ -113,6 +115,7 @@ def test_read_write_cycle(
     assert stats["motions_aborted"] == before["motions_aborted"]
 
 
+@pytest.mark.slow
 def test_torque_convention_plant_gets_command_plus_its_gravity(
     backend: FrankaBackend, model: RobotModel
 ) -> None:
@@ -152,6 +155,7 @@ def test_torque_convention_plant_gets_command_plus_its_gravity(
     assert moved[6] == moved.max(), "mostly joint 7 turns (the others only react)"
 
 
+@pytest.mark.slow
 def test_silence_raises_communication_error_then_recovery_works(
     strict_stub_proc: StubProcess, model: RobotModel
 ) -> None:
@@ -216,6 +220,7 @@ def test_limits_are_checked_before_sending(backend: FrankaBackend, model: RobotM
     backend.finish()
 
 
+@pytest.mark.slow
 def test_unchecked_torque_jump_is_a_reflex(
     stub_proc: StubProcess, model: RobotModel, backend: FrankaBackend
 ) -> None:
@@ -278,6 +283,7 @@ def test_close_finishes_a_running_motion(
     assert stats["motions_aborted"] == before["motions_aborted"]
 
 
+@pytest.mark.slow
 def test_the_stub_child_outlives_a_sigint() -> None:
     """A Ctrl-C in the terminal goes to the whole process group: the stub child ignores it
     and keeps serving, so the client can stop its motion; SIGTERM (stop) still ends it."""
@@ -318,6 +324,7 @@ def _mujoco_backend_available() -> bool:
         return False
 
 
+@pytest.mark.slow
 def test_default_mujoco_plant_holds_the_arm(model: RobotModel) -> None:
     if not _mujoco_backend_available():
         pytest.skip("qpwipe.backends.mujoco.backend (the default plant) is not written yet")
@@ -344,6 +351,7 @@ def test_default_mujoco_plant_holds_the_arm(model: RobotModel) -> None:
         faulthandler.cancel_dump_traceback_later()
 
 
+@pytest.mark.slow
 def test_a_robot_that_is_not_the_told_one_is_refused() -> None:
     """A Panda stub, an FR3 model: refused on connecting, naming what the robot is."""
     faulthandler.dump_traceback_later(120, exit=True)
@@ -374,6 +382,7 @@ def test_a_robot_that_is_not_the_told_one_is_refused() -> None:
         faulthandler.cancel_dump_traceback_later()
 
 
+@pytest.mark.slow
 def test_a_configuration_outside_the_models_limits_is_refused() -> None:
     """An FR3 whose joint 6 is at 0.3 rad (inside the Panda's range, below the FR3's 0.5445)."""
     faulthandler.dump_traceback_later(120, exit=True)

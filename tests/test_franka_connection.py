@@ -72,6 +72,7 @@ def silent_peer() -> Iterator[SilentPeer]:
         peer.close()
 
 
+@pytest.mark.slow
 def test_a_silent_peer_is_a_clear_error_within_the_timeout(silent_peer: SilentPeer) -> None:
     """Row "--robot-ip of a peer that accepts TCP but never answers: hangs for ever": the
     backend's handshake check gives up after connect_timeout_s, saying what happened."""
@@ -128,6 +129,7 @@ def _finish(proc: subprocess.Popen[str], timeout: float = 20.0) -> tuple[int, st
     return proc.returncode, out, err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_while_connecting_ends_the_command(tmp_path: Path, silent_peer: SilentPeer,
                                                     signum: int, status: int) -> None:
@@ -150,6 +152,7 @@ def test_a_signal_while_connecting_ends_the_command(tmp_path: Path, silent_peer:
     assert ("interrupted" if signum == signal.SIGINT else "terminated") in err
 
 
+@pytest.mark.slow
 def test_the_connect_timeout_refuses_the_run_with_the_reason(tmp_path: Path,
                                                             silent_peer: SilentPeer) -> None:
     proc = _start_wipe(tmp_path, "--backend", "franka", "--robot-ip", silent_peer.host,
@@ -159,6 +162,7 @@ def test_the_connect_timeout_refuses_the_run_with_the_reason(tmp_path: Path,
     assert "did not answer libfranka's Connect request within 0.5 s" in err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_during_the_run_is_its_own_exit_status(tmp_path: Path, signum: int,
                                                        status: int) -> None:
@@ -186,6 +190,7 @@ def test_a_signal_during_the_run_is_its_own_exit_status(tmp_path: Path, signum: 
     assert not metrics["completed"] and metrics["cycles"] > 100
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_waiting_for_a_state(tmp_path: Path) -> None:
     """Ctrl-C while pylibfranka waits for a state that does not come (the stub frozen with
     SIGSTOP mid-motion): pylibfranka holds the GIL until its 1 s UDP timeout, then the run

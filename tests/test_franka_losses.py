@@ -40,6 +40,7 @@ class LateFranka(FrankaBackend):
         super().write(command)
 
 
+@pytest.mark.slow
 def test_skipped_states_late_commands_and_success_rates_are_reported() -> None:
     scenario = scenario_from_dict({"run": {"max_duration_s": 2.5, "backend": "franka"}})
     with StubProcess(StubConfig(plant="pinocchio", lost_command_limit=200)) as stub:

@@ -354,6 +354,7 @@ def test_malformed_tcp_closes_that_connection_only(stub: RobotStub, case: str) -
     good.close()
 
 
+@pytest.mark.slow
 def test_truncated_messages_are_dropped(stub: RobotStub) -> None:
     # The connection stays open with half a message: closed after message_timeout_s.
     rogue = RawClient(stub.tcp_address)
@@ -371,6 +372,7 @@ def test_truncated_messages_are_dropped(stub: RobotStub) -> None:
     good.close()
 
 
+@pytest.mark.slow
 def test_silent_connection_is_closed_after_the_handshake_timeout(stub: RobotStub) -> None:
     silent = RawClient(stub.tcp_address)
     assert silent.closed_by_peer(timeout=3.0)
@@ -396,6 +398,7 @@ def test_second_concurrent_client_is_refused(stub: RobotStub, client: RawClient)
 # ------------------------------------------------------------------------------ motions
 
 
+@pytest.mark.slow
 def test_torque_motion_starts_and_finishes(stub: RobotStub, client: RawClient) -> None:
     cid = client.send(fp.Command.MOVE, fp.MoveRequest().encode_payload())
     _, body = client.response(cid)
@@ -435,6 +438,7 @@ def test_only_torque_control_is_served(stub: RobotStub, client: RawClient) -> No
     assert client.state().robot_mode == fp.RobotMode.IDLE
 
 
+@pytest.mark.slow
 def test_stub_adds_gravity_to_the_commanded_torque(stub: RobotStub, client: RawClient) -> None:
     cid = client.start_motion()
     held = client.answer(200)
@@ -468,6 +472,7 @@ def test_stub_adds_gravity_to_the_commanded_torque(stub: RobotStub, client: RawC
     np.testing.assert_allclose(first.tau_J, stub.model.gravity(first.q.astype(float)), atol=1e-2)
 
 
+@pytest.mark.slow
 def test_garbage_udp_is_ignored_and_counted(stub: RobotStub, client: RawClient) -> None:
     cid = client.start_motion()
     foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -656,6 +661,7 @@ def test_main_reports_bad_config_and_busy_address(tmp_path: Path) -> None:
         busy.close()
 
 
+@pytest.mark.slow
 def test_stub_process_serves_and_stops_cleanly_on_sigterm() -> None:
     with StubProcess(StubConfig(plant="pinocchio")) as proc:
         assert proc.port == fp.COMMAND_PORT and proc.host.startswith("127.")
@@ -722,6 +728,7 @@ def robot(stub_proc: StubProcess, watchdog: None) -> Iterator[object]:
     gc.collect()
 
 
+@pytest.mark.slow
 @needs_pylibfranka
 def test_pylibfranka_reads_the_plant_state(robot: Any) -> None:
     state = robot.read_once()
@@ -740,6 +747,7 @@ def test_pylibfranka_reads_the_plant_state(robot: Any) -> None:
     assert not state.current_errors
 
 
+@pytest.mark.slow
 @needs_pylibfranka
 def test_pylibfranka_two_second_torque_loop_finishes(
     robot: Any, stub_proc: StubProcess, record_property: Callable[[str, object], None]
@@ -778,6 +786,7 @@ def test_pylibfranka_two_second_torque_loop_finishes(
     assert gaps <= 0.5 * 2000
 
 
+@pytest.mark.slow
 @needs_pylibfranka
 def test_pylibfranka_second_client_is_refused(robot: Any, stub_proc: StubProcess) -> None:
     refused = stub_proc.stats()["connections_refused"]
@@ -789,6 +798,7 @@ def test_pylibfranka_second_client_is_refused(robot: Any, stub_proc: StubProcess
     assert robot.read_once().robot_mode == pylibfranka.RobotMode.Idle
 
 
+@pytest.mark.slow
 @needs_pylibfranka
 @pytest.mark.parametrize("stub_proc", ["strict"], indirect=True)
 def test_pylibfranka_silence_raises_and_recovery_restores(
@@ -825,6 +835,7 @@ def test_pylibfranka_silence_raises_and_recovery_restores(
     assert stub_proc.stats()["communication_violations"] == 1
 
 
+@pytest.mark.slow
 @needs_pylibfranka
 def test_pylibfranka_torque_rate_violation(robot: Any, stub_proc: StubProcess) -> None:
     control = robot.start_torque_control()
@@ -877,6 +888,7 @@ NOISE_SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 @needs_pylibfranka
 def test_pylibfranka_session_survives_network_noise(
     robot: Any, stub_proc: StubProcess, record_property: Callable[[str, object], None]
@@ -956,6 +968,7 @@ CLIENT_SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 @needs_pylibfranka
 def test_client_process_killed_mid_motion(stub_proc: StubProcess, watchdog: None) -> None:
     before = stub_proc.stats()
@@ -995,6 +1008,7 @@ def test_client_process_killed_mid_motion(stub_proc: StubProcess, watchdog: None
     del control, robot
 
 
+@pytest.mark.slow
 @needs_pylibfranka
 @pytest.mark.parametrize("robot_name", ["fr3", "panda"])
 def test_pylibfranka_model_of_the_served_robot_is_qpwipes(robot_name: str, watchdog: None) -> None:
@@ -1071,6 +1085,7 @@ def test_stub_robot_choice_is_checked() -> None:
     assert StubConfig().robot == "fr3"
 
 
+@pytest.mark.slow
 def test_stub_command_line_serves_the_robot_it_is_told(tmp_path: Path) -> None:
     """``qpwipe stub --robot panda`` (a real child process) serves the Panda's URDF."""
     host = free_loopback_host()

@@ -31,6 +31,7 @@ StubConfig's chunked sleeps) about 0.2 % of the commands miss on these shared 2-
 and the force error measured here is 0.13 N (docs/benchmarks.md)."""
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", ["fr3", "panda"])
 def test_wipe_through_the_stub_meets_the_sim_targets(robot, tmp_path, capsys) -> None:
     """``qpwipe stub --robot ROBOT`` and ``qpwipe wipe --backend franka --robot ROBOT``."""
@@ -67,6 +68,7 @@ def test_wipe_through_the_stub_meets_the_sim_targets(robot, tmp_path, capsys) ->
     assert np.all(log["q"] >= limits.q_min) and np.all(log["q"] <= limits.q_max)
 
 
+@pytest.mark.slow
 def test_the_franka_backend_defaults_to_the_fr3_and_refuses_a_panda(tmp_path, capsys) -> None:
     """``--backend franka`` without ``--robot``: the FR3, so a Panda stub is refused before
     anything moves, with the way out in the message."""
@@ -80,6 +82,7 @@ def test_the_franka_backend_defaults_to_the_fr3_and_refuses_a_panda(tmp_path, ca
     assert stats["motions_started"] == 0
 
 
+@pytest.mark.slow
 def test_a_force_reading_stuck_at_zero_through_the_stub_ends_within_50_ms(tmp_path,
                                                                          capsys) -> None:
     """Issue 17's row "a force reading that stays at 0 while the pad pushes on a board: pushed

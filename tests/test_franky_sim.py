@@ -220,6 +220,7 @@ def test_franky_sims_armature_is_read_from_its_file() -> None:
     np.testing.assert_array_equal(franky_sim_armature(), [0.195] * 4 + [0.074] * 3)
 
 
+@pytest.mark.slow
 def test_fr3_model_tracks_franky_sims_fr3(franky_host: str, watchdog: None) -> None:
     run = hold_and_approach(franky_host, "fr3")
     print(run)
@@ -229,6 +230,7 @@ def test_fr3_model_tracks_franky_sims_fr3(franky_host: str, watchdog: None) -> N
     assert run.approach_in_plane_rms_mm <= IN_PLANE_RMS_BOUND_MM, run
 
 
+@pytest.mark.slow
 def test_franka_backend_refuses_the_panda_model_on_franky_sims_fr3(
     franky_host: str, watchdog: None
 ) -> None:

@@ -53,6 +53,7 @@ def test_critical_friction_is_inf_where_the_loop_holds() -> None:
         grid.loop_matrix(0.9, 1.0, 0.5, "lagged", 0.2, 0.03, 0.171)
 
 
+@pytest.mark.slow
 def test_one_grid_row_end_to_end(tmp_path: Path) -> None:
     """A friction-1.0 row at twice the speed meets its targets and reports no chatter."""
     out = tmp_path / "grid.json"

@@ -278,6 +278,7 @@ def blocked_depth_m(run: Run, board: Board) -> np.ndarray:
     return np.minimum(past_board, past_tool)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solref", [(0.2, 0.25), (0.6, 0.25)], ids=["felt", "9x-softer"])
 def test_a_force_reading_stuck_at_zero_faults_within_50_ms_of_the_bound_below_15_n(
         robot, solref) -> None:
@@ -312,6 +313,7 @@ def test_a_force_reading_stuck_at_zero_faults_within_50_ms_of_the_bound_below_15
     assert np.abs(a["dq"][last]).max() < 0.01
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("threshold_n", [100.0, 50.0])
 def test_a_contact_threshold_the_board_never_gives_ends_without_pressing_hard(
         robot, threshold_n) -> None:
@@ -336,6 +338,7 @@ def test_a_contact_threshold_the_board_never_gives_ends_without_pressing_hard(
     ForceSensorConfig(),
     ForceSensorConfig(force_noise_std_n=0.5, torque_noise_std_nm=0.05, cutoff_hz=50.0, seed=7),
 ], ids=["exact", "noisy-50Hz"])
+@pytest.mark.slow
 def test_a_force_above_max_force_faults_within_a_few_ms(robot, sensor) -> None:
     """The board is 4 cm higher than told: the approach (30 mm above the told surface) runs
     into it, where nothing but the guards watches the force. The force guard faults on the
@@ -358,6 +361,7 @@ def test_a_force_above_max_force_faults_within_a_few_ms(robot, sensor) -> None:
     assert np.all(a["safe"][a["t"] >= t_fault])
 
 
+@pytest.mark.slow
 def test_a_push_off_the_path_faults_on_the_tracking_error(robot) -> None:
     """60 N sideways on the pad while it wipes (an obstacle, a person): the arm gives way;
     the task faults within 2 ms of the tool leaving the reference by more than
@@ -455,6 +459,7 @@ def assert_clear_of_every_bound(metrics: dict, log, behaviour: WipingBehaviour) 
     assert fraction.max() < 1.0 - cfg.guard_velocity_margin - 0.1
 
 
+@pytest.mark.slow
 def test_the_default_scenario_meets_every_target_with_the_guards_on() -> None:
     from qpwipe.apps.scenario import Scenario
     from qpwipe.apps.wipe import run_wipe
@@ -465,6 +470,7 @@ def test_the_default_scenario_meets_every_target_with_the_guards_on() -> None:
     assert_clear_of_every_bound(result.metrics, result.log, result.behaviour)
 
 
+@pytest.mark.slow
 def test_the_figure_eight_meets_every_target_with_the_guards_on(robot) -> None:
     from qpwipe.apps.wipe import WipeLog, check_targets, compute_metrics
 
@@ -485,6 +491,7 @@ def test_the_figure_eight_meets_every_target_with_the_guards_on(robot) -> None:
     assert_clear_of_every_bound(metrics, log, behaviour)
 
 
+@pytest.mark.slow
 def test_a_high_friction_board_meets_every_target_with_the_guards_on() -> None:
     from qpwipe.apps.scenario import scenario_from_dict
     from qpwipe.apps.wipe import run_wipe
@@ -496,6 +503,7 @@ def test_a_high_friction_board_meets_every_target_with_the_guards_on() -> None:
     assert_clear_of_every_bound(result.metrics, result.log, result.behaviour)
 
 
+@pytest.mark.slow
 def test_an_estimated_force_reading_meets_every_target_with_the_guards_on() -> None:
     """``f_ext`` estimated Franka's way (a momentum observer on the joint torques, 5 ms of
     lag, joint-torque noise, a quarter of the joint losses unseen): the guard that reads the

@@ -269,6 +269,7 @@ class _ReferenceController:
         return self.tau_prev + g
 
 
+@pytest.mark.slow
 def test_a_closed_loop_run_equals_the_numpy_reference_on_every_cycle(robot: RobotModel) -> None:
     """600 cycles on a Pinocchio plant (the compiled controller drives it): a target moving on
     a circle with a turning orientation, a stiffness change half-way, the rate saturation active
@@ -314,6 +315,7 @@ def _projected(J: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(4))
 def test_nullspace_solve_matches_exact_arithmetic_and_the_pseudo_inverse(
         robot: RobotModel, seed: int) -> None:

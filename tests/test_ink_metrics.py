@@ -26,6 +26,7 @@ def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
     return np.linalg.norm(points - (a + s[:, None] * ab), axis=1)
 
 
+@pytest.mark.slow
 def test_a_straight_stroke_time_to_clean_and_overwipe() -> None:
     """The pad pressing along y = 0.002 from x = -0.05 to 0.05 m (10 000 samples, 10 µm
     apart), then off the board: the swept cells are those within R of that segment, on the

@@ -67,6 +67,7 @@ def _contact_controller(robot, q: np.ndarray) -> Controller:
     return ctrl
 
 
+@pytest.mark.slow
 def test_rotation_slerp_matches_pinocchio_over_all_angles() -> None:
     """``R_start @ exp3(f * rotvec)`` against Pinocchio, with angles from 1e-9 rad (the
     series branch) to just below pi, and fractions over [0, 1]."""
@@ -116,6 +117,7 @@ def test_scatter_writes_the_given_slots_only() -> None:
         _kernels.scatter(buffer, np.array([1, 2]), np.array([1.0]))
 
 
+@pytest.mark.slow
 def test_fused_assembly_equals_the_generic_path_on_every_cycle_of_a_run(robot) -> None:
     """Integrators, the wrench filter and the friction feedforward advance alike in both
     paths; the QP and the integrator states agree on each of 300 cycles. Gains, weights and
@@ -267,6 +269,7 @@ def test_the_sink_copies_a_reference_into_the_tracking_task(robot) -> None:
     assert t.has_reference
 
 
+@pytest.mark.slow
 def test_compiled_trajectory_sampling_equals_the_python_path() -> None:
     """PathTrajectory's compiled trapezoid-over-circle/line sampling against the Python
     profile and path code it replaces, before, during and after the motion."""

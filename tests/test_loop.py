@@ -402,6 +402,7 @@ def test_an_error_after_the_submit_on_the_split_path(model: RobotModel, where: s
     assert sim.read().t == pytest.approx(6e-3)  # five cycles and the hold: six steps
 
 
+@pytest.mark.slow
 def test_timing_records_add_up(model: RobotModel, sim: RecordingSim) -> None:
     seen = np.full(2000, -1, dtype=np.int64)
 
@@ -432,6 +433,7 @@ def test_timing_records_add_up(model: RobotModel, sim: RecordingSim) -> None:
     assert 0.0 <= summary["miss_fraction"] <= 1.0
 
 
+@pytest.mark.slow
 def test_paced_schedule_does_not_drift(model: RobotModel, sim: RecordingSim) -> None:
     """10 000 cycles paced at 1 kHz: the mean period is the nominal one (the only 10 s test)."""
     config = LoopConfig(rate_hz=1000.0, late_policy=LatePolicy.CATCH_UP)
@@ -447,6 +449,7 @@ def test_paced_schedule_does_not_drift(model: RobotModel, sim: RecordingSim) -> 
     assert report.skipped_ticks == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("chunk_s", [None, 20e-6, 300e-6])
 def test_chunked_sleeps_keep_the_schedule(
     model: RobotModel, sim: RecordingSim, chunk_s: float | None
@@ -461,6 +464,7 @@ def test_chunked_sleeps_keep_the_schedule(
     assert report.elapsed_ns / report.cycles / MS == pytest.approx(1.0, rel=0.02)
 
 
+@pytest.mark.slow
 def test_slow_cycles_are_missed(model: RobotModel, sim: RecordingSim) -> None:
     slow = {i: 2e-3 for i in range(50, 400, 100)}
     config = LoopConfig(rate_hz=1000.0)
@@ -483,6 +487,7 @@ def test_long_slow_stretch_breaks_the_twenty_cycle_rule(
     assert report.summary()["longest_miss_run"] >= 20
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("policy", [LatePolicy.CATCH_UP, LatePolicy.SKIP])
 def test_late_policies(model: RobotModel, sim: RecordingSim, policy: LatePolicy) -> None:
     """A 3.2 ms stall at cycle 50: CATCH_UP runs ticks 51-53 late, SKIP drops them."""
@@ -508,6 +513,7 @@ def test_late_policies(model: RobotModel, sim: RecordingSim, policy: LatePolicy)
         assert summary["late_policy"] == "skip"
 
 
+@pytest.mark.slow
 def test_duration_and_should_stop(model: RobotModel, sim: RecordingSim) -> None:
     report = ControlLoop(GravityPD(model), sim, LoopConfig()).run(duration_s=0.05)
     assert report.stop_reason is StopReason.DURATION
@@ -549,6 +555,7 @@ def test_ring_buffer_keeps_the_latest_cycles(model: RobotModel, sim: RecordingSi
     assert report.summary()["recorded"] == 100
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("chunk_s", [100e-6, None])
 def test_self_paced_backend_sets_the_rate(chunk_s: float | None) -> None:
     """With chunked sleeps the loop waits for the robot's next state in short sleeps before
@@ -781,6 +788,7 @@ def test_bad_arguments_are_rejected(model: RobotModel, sim: RecordingSim) -> Non
         ControlLoop(object(), sim)  # type: ignore[arg-type]
 
 
+@pytest.mark.slow
 def test_merge_reports_joins_runs(model: RobotModel, sim: RecordingSim) -> None:
     slow = {i: 1.5e-3 for i in range(100, 104)}
     a = ControlLoop(GravityPD(model, slow=slow), sim, FREE).run(max_cycles=300)
@@ -815,6 +823,7 @@ class WarmedPD(GravityPD):
         time.sleep(1e-4)
 
 
+@pytest.mark.slow
 def test_warm_up_runs_once_before_the_first_tick(model: RobotModel, sim: RecordingSim) -> None:
     start_q = sim.read().q.copy()
     ctrl = WarmedPD(model)
@@ -873,6 +882,7 @@ class LateSleeper:
         return time.perf_counter_ns() < deadline_ns
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spin_s", [0.05, None])
 def test_a_late_wake_spins_the_next_waits(
     model: RobotModel, sim: RecordingSim, monkeypatch: pytest.MonkeyPatch, spin_s: float | None
@@ -913,6 +923,7 @@ def test_a_late_wake_spins_the_next_waits(
     assert (merged.late_wakes, merged.spun_waits) == (6, 2 * report.spun_waits)
 
 
+@pytest.mark.slow
 def test_a_cycle_that_overran_is_no_late_wake(
     model: RobotModel, sim: RecordingSim, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -928,6 +939,7 @@ def test_a_cycle_that_overran_is_no_late_wake(
     assert len(sleeper.deadlines) == 150
 
 
+@pytest.mark.slow
 def test_a_robots_waits_are_not_adaptive(monkeypatch: pytest.MonkeyPatch) -> None:
     """The adaptive waits are the loop's own schedule's: with a robot, even a sleep before
     every state that wakes late is no late wake, and the loop keeps sleeping before each."""

@@ -288,6 +288,7 @@ def test_reset_rejects_a_bad_configuration(backend: MujocoBackend) -> None:
     ("collision", "force_tol", "moment_tol"),
     [("plane", FORCE_TOL_N, MOMENT_TOL_NM), ("box", 0.05, 0.01)],
 )
+@pytest.mark.slow
 def test_f_ext_is_the_wrench_the_robot_applies(
     robot: RobotModel, q_touch: np.ndarray, collision: str, force_tol: float, moment_tol: float
 ) -> None:
@@ -305,6 +306,7 @@ def test_f_ext_is_the_wrench_the_robot_applies(
         assert backend.read().pad_normal_force_n == backend.pad_contact_normal_force_n
 
 
+@pytest.mark.slow
 def test_f_ext_reads_an_external_push_through_the_pad(
     backend: MujocoBackend, robot: RobotModel, q_touch: np.ndarray
 ) -> None:
@@ -546,6 +548,7 @@ def _hold_in_free_space(backend: MujocoBackend, robot: RobotModel, cycles: int) 
     return samples
 
 
+@pytest.mark.slow
 def test_sensor_noise_and_low_pass_filter(robot: RobotModel) -> None:
     sensor = ForceSensorConfig(force_noise_std_n=0.5, torque_noise_std_nm=0.05, seed=3)
     backend = MujocoBackend(SceneConfig(robot_meshes=False), sensor=sensor)

@@ -176,6 +176,7 @@ def _board_env(z: float):
     return wrench
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("actual_z", [BOARD_Z, BOARD_Z - 0.012])
 def test_the_pieces_make_a_touch_probe_that_finds_the_board(robot, actual_z) -> None:
     """Descent and lift-off composed anew: the contact is found at the board's true height

@@ -72,6 +72,7 @@ class _Spiking:
         return self.controller.hold(state)
 
 
+@pytest.mark.slow
 def test_in_the_loop_the_refused_command_is_followed_by_the_hold(robot) -> None:
     """The refusal ends the run as an error does: the loop sends one hold command (gravity and
     damping), which the backend applies, and the arm never moves fast."""

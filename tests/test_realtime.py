@@ -173,6 +173,7 @@ def test_missing_platform_support_is_refused(monkeypatch: pytest.MonkeyPatch) ->
     assert "not available" in status.refused[SCHED_FIFO]
 
 
+@pytest.mark.slow
 def test_lock_memory_applied_and_restored() -> None:
     if locked_kb() > 0:
         pytest.skip("memory already locked in this process")

@@ -49,6 +49,7 @@ def _frame_count(path) -> int:
     return n
 
 
+@pytest.mark.slow
 def test_replay_of_a_saved_run_writes_a_video(short_wipe_run, tmp_path, capsys) -> None:
     out = tmp_path / "replay.mp4"
     code = cli_main(["replay", str(short_wipe_run), "--video", str(out), "--size", "64x48",
@@ -59,6 +60,7 @@ def test_replay_of_a_saved_run_writes_a_video(short_wipe_run, tmp_path, capsys) 
     assert "MUJOCO_GL=" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_robot_run_replays_from_its_joint_states(short_wipe_run, tmp_path, capsys) -> None:
     # A robot run's folder: a franka scenario and a log without ink; the logged joint states
     # drive the model, and the default output is DIR/run.mp4.
@@ -98,6 +100,7 @@ def test_replay_of_a_folder_that_is_no_run_fails_clearly(tmp_path, capsys) -> No
     assert "no log.npz" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_wipe_with_video_writes_it_and_records_it(tmp_path, capsys) -> None:
     config = tmp_path / "short.toml"
     config.write_text(SHORT_TOML)
@@ -112,6 +115,7 @@ def test_wipe_with_video_writes_it_and_records_it(tmp_path, capsys) -> None:
     assert "video: " in captured.out
 
 
+@pytest.mark.slow
 def test_a_failed_render_keeps_the_run_and_exits_3(tmp_path, capsys, monkeypatch) -> None:
     monkeypatch.setattr(gl, "library_found", lambda platform: False)
     config = tmp_path / "short.toml"

@@ -109,6 +109,7 @@ def test_the_hold_brakes_a_moving_arm_to_rest_within_the_limits_bound(robot: Rob
     assert first * cfg.dt <= bound_s, (first * cfg.dt, bound_s, ramp_s)
 
 
+@pytest.mark.slow
 def test_the_braking_stops_in_a_fraction_of_the_damping_only_distance(robot: RobotModel) -> None:
     """The damping-only hold (gravity, joint damping, the same rate limit) lets the same
     motion coast several times further."""

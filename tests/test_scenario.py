@@ -39,6 +39,7 @@ def test_contact_threshold_ten_times_the_wipe_force_is_refused() -> None:
     assert "contact_threshold_n <= wipe_force_n <= controller.max_force_n" in line
 
 
+@pytest.mark.slow
 def test_contact_threshold_above_the_wipe_force_is_refused() -> None:
     """Row "contact_threshold_n = 50: accepted; pressed 56 N during the approach; exit 0"."""
     (line,) = _problems({"task": {"contact_threshold_n": 50}})
@@ -176,6 +177,7 @@ def _short(lap_s: float) -> WipingConfig:
                         descend_speed_m_s=0.02, hover_height_m=0.02)
 
 
+@pytest.mark.slow
 def test_the_planned_joint_speeds_are_the_simulated_runs() -> None:
     """The check is the plan, not a guess: on a lap it accepts (1.8 s), the joints' peak speeds
     during the circle in MuJoCo, under the QP controller, are the planned ones (within 10 % of
@@ -200,6 +202,7 @@ def test_the_planned_joint_speeds_are_the_simulated_runs() -> None:
     assert planned.max() / limit[np.argmax(planned)] < VELOCITY_SHARE  # why it was accepted
 
 
+@pytest.mark.slow
 def test_a_lap_the_check_refuses_fails_in_simulation() -> None:
     """And on a lap it refuses (1.0 s: joint 4 would need 1.5 times its limit), the same run,
     let through by building the scenario without the check, holds joint 4 at the controller's
@@ -218,6 +221,7 @@ def test_a_lap_the_check_refuses_fails_in_simulation() -> None:
     assert np.abs(log.dq[:log.n][wipe, 3]).max() > 0.9 * limit
 
 
+@pytest.mark.slow
 def test_the_check_holds_the_plan_to_the_chosen_robots_limits() -> None:
     """The same 1.5 s lap: the Panda's joint 4 (2.175 rad/s) cannot follow it, the FR3's
     (2.62 rad/s) can."""
@@ -245,6 +249,7 @@ def test_a_task_that_would_cross_the_fr3s_joint_6_limit_is_refused() -> None:
     assert "outside the fr3's limits [0.5445, 4.5169] rad" in text
 
 
+@pytest.mark.slow
 def test_a_task_that_comes_too_near_a_joint_limit_is_refused() -> None:
     """A circle pulled toward the base takes the FR3's elbow (joint 4) within the check's
     margin of its limit -3.0421 rad: refused with the joint, its planned position, the motion

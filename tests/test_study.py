@@ -28,6 +28,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 # ------------------------------------------------------------------ a shortened real study
+@pytest.mark.slow
 def test_short_stiffness_study_writes_its_table_and_figures_and_qp_wins(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "study"

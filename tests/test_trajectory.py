@@ -281,6 +281,7 @@ def test_peak_velocity_is_the_cruise_velocity(profile: TrapezoidalProfile) -> No
     assert np.all(steps >= -1e-12 * max(1.0, abs(profile.q_f)))
 
 
+@pytest.mark.slow
 @PROPERTY_SETTINGS
 @given(valid_profiles())
 def test_integral_of_velocity_is_the_displacement(profile: TrapezoidalProfile) -> None:
@@ -709,6 +710,7 @@ def test_ruckig_franka_joint_uses_the_published_limits() -> None:
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cross_check_agrees_over_many_random_profiles() -> None:
     rng = np.random.default_rng(2024)
     for _ in range(150):

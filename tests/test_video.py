@@ -71,6 +71,7 @@ def test_the_log_records_when_each_cell_was_wiped(short_wipe_run) -> None:
         assert d.min() > pad_r - tol
 
 
+@pytest.mark.slow
 def test_video_decodes_with_the_expected_frames(video, short_wipe_run) -> None:
     report, out = video
     record = load_run(short_wipe_run)
@@ -84,6 +85,7 @@ def test_video_decodes_with_the_expected_frames(video, short_wipe_run) -> None:
     assert meta["fps"] == pytest.approx(30.0)
 
 
+@pytest.mark.slow
 def test_frames_change_and_the_ink_disappears(video) -> None:
     _, out = video
     _, frames = _frames(out)
@@ -97,6 +99,7 @@ def test_frames_change_and_the_ink_disappears(video) -> None:
     assert end < 0.6 * start, (start, end)
 
 
+@pytest.mark.slow
 def test_speed_shortens_the_video(short_wipe_run, tmp_path) -> None:
     report = render_video(short_wipe_run, tmp_path / "fast.mp4", fps=10, speed=3.0,
                           size=(64, 48), progress=False)
@@ -106,6 +109,7 @@ def test_speed_shortens_the_video(short_wipe_run, tmp_path) -> None:
     assert len(frames) == report.frames and frames[0].shape == (48, 64, 3)
 
 
+@pytest.mark.slow
 def test_a_child_process_renders_with_mujoco_gl_set_first(short_wipe_run, tmp_path) -> None:
     record = load_run(short_wipe_run)
     platform = next(p for p in gl.GL_PLATFORMS if gl.library_found(p))

@@ -30,6 +30,7 @@ def short_run(tmp_path_factory):
     return result, out
 
 
+@pytest.mark.slow
 def test_shortened_scenario_meets_the_targets(short_run) -> None:
     result, _ = short_run
     m = result.metrics
@@ -38,6 +39,7 @@ def test_shortened_scenario_meets_the_targets(short_run) -> None:
     assert not failed, f"targets missed: {failed} (targets {TARGETS})"
 
 
+@pytest.mark.slow
 def test_phases_in_order_and_limits_on_every_logged_cycle(short_run) -> None:
     result, out = short_run
     log = np.load(out / "log.npz")
@@ -57,6 +59,7 @@ def test_phases_in_order_and_limits_on_every_logged_cycle(short_run) -> None:
     assert log["coverage"][-1] == pytest.approx(result.metrics["coverage"])
 
 
+@pytest.mark.slow
 def test_each_log_row_holds_the_state_its_command_answers(short_run) -> None:
     """The loop logs before the simulator's step: row k's time, joints and tool position are
     those the controller computed row k's torque from (the tool position re-computed here with
@@ -96,6 +99,7 @@ def test_true_force_metrics_equal_the_measured_ones_without_noise(short_run) -> 
         assert m[f"{name}_n"] == pytest.approx(m[f"{name}_measured_n"], abs=1e-9), name
 
 
+@pytest.mark.slow
 def test_true_force_metric_differs_from_the_measured_one_under_noise(tmp_path) -> None:
     """With 1 N of gaussian noise on each force component, the measured force's error is the
     true error plus the noise: measured minus true is the noise itself (std 1 N, mean 0), and
@@ -131,6 +135,7 @@ def test_targets_follow_the_setpoint_and_an_unknown_true_force_is_not_a_miss() -
     assert check_targets({"force_rms_error_n": 1.5}, targets_for(20.0))["force_rms_error_n"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("friction", [0.7, 1.0])
 def test_high_friction_wipe_meets_the_targets_without_chattering(friction) -> None:
     """Issue 15's regression: at board friction 0.7 the feedforward of the filtered friction
@@ -167,6 +172,7 @@ class _FailingBackend(MujocoBackend):
         super().write(command)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("exc", [RuntimeError("link down"), KeyboardInterrupt()])
 def test_interrupted_run_leaves_readable_output(tmp_path, exc) -> None:
     backend = _FailingBackend(700, exc)
@@ -212,6 +218,7 @@ def test_print_config_round_trips(tmp_path, capsys) -> None:
     assert load_scenario(path) == load_scenario(None)
 
 
+@pytest.mark.slow
 def test_the_robot_section_round_trips_and_builds_every_part(tmp_path) -> None:
     default = load_scenario(None)
     assert default.robot.model == "fr3" and default.scene.robot == "fr3"
@@ -236,6 +243,7 @@ def test_the_robot_section_round_trips_and_builds_every_part(tmp_path) -> None:
         backend.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", ["fr3", "panda"])
 def test_cli_robot_meets_every_target_of_the_default_scenario(robot, tmp_path, capsys) -> None:
     """``qpwipe wipe --robot ROBOT``: the whole default scenario in MuJoCo."""
@@ -285,6 +293,7 @@ def test_the_realtime_section_sets_the_loops_hygiene(tmp_path) -> None:
     assert result.metrics["sim_time_s"] == pytest.approx(0.3, abs=0.01)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["spin", "one-sleep", "pieces", "adaptive"])
 def test_the_wait_mode_reaches_the_loop(mode, tmp_path, monkeypatch, capsys) -> None:
     """``--wait`` (``[run] wait``) sets how the job's loop waits; the run is paced at 1 kHz."""

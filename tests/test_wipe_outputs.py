@@ -106,6 +106,7 @@ def test_too_little_room_is_refused_before_the_first_cycle(tmp_path, monkeypatch
         backend.close()
 
 
+@pytest.mark.slow
 def test_a_full_disk_mid_run_keeps_the_chunks_and_stops_with_the_hold(tmp_path,
                                                                      monkeypatch) -> None:
     """Row "--out ... a full disk": the stream's third chunk fails with ENOSPC. The two chunks
@@ -153,6 +154,7 @@ def test_a_full_disk_mid_run_keeps_the_chunks_and_stops_with_the_hold(tmp_path,
     assert streamed["header"]["phase_names"][0] == "APPROACH"
 
 
+@pytest.mark.slow
 def test_a_killed_run_leaves_the_stream_readable(tmp_path) -> None:
     """Row "--out ... a full disk: ... nothing saved", the crash half: a process that dies
     mid-run (SIGKILL: no exception handler, no final log.npz) leaves log.stream with its
@@ -188,6 +190,7 @@ def test_a_killed_run_leaves_the_stream_readable(tmp_path) -> None:
     np.testing.assert_allclose(streamed["t"], np.arange(len(streamed["t"])) * 1e-3, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_a_finished_run_keeps_log_npz_only(tmp_path) -> None:
     """Once log.npz is written the stream is redundant and removed; it had every row."""
     result = run_wipe(scenario_from_dict(BRIEF), out_dir=tmp_path, figures=False,
@@ -199,6 +202,7 @@ def test_a_finished_run_keeps_log_npz_only(tmp_path) -> None:
     assert len(np.load(tmp_path / "log.npz")["t"]) == result.log.n
 
 
+@pytest.mark.slow
 def test_metrics_are_written_before_the_figures(tmp_path, monkeypatch, capsys) -> None:
     """Figures that cannot be drawn (a broken matplotlib, a full disk) leave metrics.json and
     log.npz written; the command says what was not written and exits with 1."""

@@ -68,6 +68,7 @@ def _run(behaviour: WipingBehaviour, plant: PinocchioBackend, max_cycles: int = 
     return np.array(phases), np.array(forces), np.array(errors)
 
 
+@pytest.mark.slow
 def test_the_phases_happen_in_order_and_the_circle_is_tracked(robot) -> None:
     ctrl = Controller(robot)
     plant = PinocchioBackend(robot, environment=_board_env(), substeps=4)
@@ -100,6 +101,7 @@ def test_the_phases_happen_in_order_and_the_circle_is_tracked(robot) -> None:
     np.testing.assert_allclose(behaviour.controller.terms.position, home, atol=2e-3)
 
 
+@pytest.mark.slow
 def test_no_board_where_expected_faults_and_holds(robot) -> None:
     ctrl = Controller(robot)
     plant = PinocchioBackend(robot, environment=_board_env(z=-0.2), substeps=2)
@@ -125,6 +127,7 @@ def test_limit_breach_faults(robot) -> None:
     assert behaviour.command.safe
 
 
+@pytest.mark.slow
 def test_impedance_baseline_runs_the_same_behaviour() -> None:
     # The seed's controller on the seed's robot. On the FR3 in this plant (rigid bodies, no rotor
     # inertia) its rotational damping, 2 sqrt(30) = 11 N m s/rad about the tool axis, is more
@@ -153,6 +156,7 @@ def test_bad_task_configuration_raises_naming_the_field() -> None:
         WipingConfig(contact_lost_threshold_n=20.0, wipe_force_n=10.0)
 
 
+@pytest.mark.slow
 def test_warm_up_changes_nothing_the_behaviour_does(robot) -> None:
     """Warmed up before its first cycle, the wiping task commands the same torques, cycle for
     cycle, through approach, descent, contact and wiping, as without the warm-up."""
@@ -189,6 +193,7 @@ def test_impedance_warm_up_is_harmless(robot) -> None:
     assert behaviour.phase is Phase.APPROACH and np.all(np.isfinite(behaviour.command.tau_total))
 
 
+@pytest.mark.slow
 def test_transitions_start_motions_planned_in_advance(robot, monkeypatch) -> None:
     """Warmed up, the behaviour builds no trajectory, time law or contact switch, nor checks a
     rotation, on any cycle, the first included: every transition starts a motion planned
@@ -299,6 +304,7 @@ def test_a_bad_first_state_is_named_before_anything_is_planned_from_it(robot, ki
         assert "state rejected" in (behaviour.fault_reason or "")
 
 
+@pytest.mark.slow
 def test_a_fault_while_wiping_leaves_contact_mode(robot) -> None:
     """A fault during WIPE releases the contact: the controller tracks all six axes again, so
     a later task on the same controller does not start with its normal axis released."""
@@ -346,6 +352,7 @@ def test_the_behaviour_is_a_behaviour_and_its_guard_a_guard(robot) -> None:
     assert len(behaviour.passes) == 1
 
 
+@pytest.mark.slow
 def test_the_default_path_time_law_and_force_given_explicitly_change_nothing(robot) -> None:
     """The config's circle, the seed's trapezoid and the contact ramp passed as objects give
     the default task's references and forces bit for bit, cycle for cycle, through the whole
@@ -398,6 +405,7 @@ def _tilted_board_env(board: Board, stiffness: float = 20_000.0, mu: float = 0.3
     return wrench
 
 
+@pytest.mark.slow
 def test_a_custom_path_in_the_board_frame_with_a_custom_force_on_a_tilted_board(robot) -> None:
     """An open path (a line in board coordinates) on a board tilted 0.2 rad, pressed with a
     force rising along the path from 8 to 12 N after the seed's ramp: every WIPE cycle asks
