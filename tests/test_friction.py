@@ -104,6 +104,7 @@ def _board_wrench(board: np.ndarray, pressing_n: float, friction_n: float) -> np
     return f
 
 
+@pytest.mark.slow
 def test_the_controller_feeds_forward_the_filtered_coefficient_times_the_latest_force(
         robot) -> None:
     """The controller's step, against the filter in closed form over the whole history,

@@ -52,6 +52,7 @@ def test_log3_at_exactly_pi_gives_a_valid_rotation_vector() -> None:
         np.testing.assert_allclose(pin.exp3(out), R, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_rotation_slerp_matches_pinocchio_over_all_angles() -> None:
     """``R_start @ exp3(f * rotvec)`` against Pinocchio, with angles from 1e-9 rad (the
     series branch) to just below pi, and fractions over [0, 1]."""
@@ -129,6 +130,7 @@ def test_state_codes(robot) -> None:
             == sc.LIMIT_POSITION)
 
 
+@pytest.mark.slow
 def test_compiled_trajectory_sampling_equals_the_python_path() -> None:
     """PathTrajectory's compiled trapezoid-over-circle/line sampling against the Python
     profile and path code it replaces, before, during and after the motion."""
