@@ -92,7 +92,7 @@ def _run_side_by_side(robot: RobotModel, in_contact: bool, cycles: int):
     q0 = robot.inverse_kinematics(touch - np.array([0.0, 0.0, depth]), rotation)
     reference = PathTrajectory(circle, TrapezoidalProfile(0.0, circle.length, 5.0), t_start=0.2)
     ctrl = Controller(robot, config)
-    ctrl.tracking.R_ref[:] = rotation
+    ctrl.tracking.reference.rotation[:] = rotation
     if in_contact:
         ctrl.enter_contact(np.eye(3), step_latency.FORCE_N)
     peer = _peer(robot, rotation, in_contact, config)
@@ -103,9 +103,9 @@ def _run_side_by_side(robot: RobotModel, in_contact: bool, cycles: int):
     state = plant.read()
     for _ in range(cycles):
         reference.sample_into(state.t, p, v, a)
-        np.copyto(ctrl.tracking.p_ref, p)
-        np.copyto(ctrl.tracking.v_ref, v)
-        np.copyto(ctrl.tracking.a_ref, a)
+        np.copyto(ctrl.tracking.reference.position, p)
+        np.copyto(ctrl.tracking.reference.velocity, v)
+        np.copyto(ctrl.tracking.reference.acceleration, a)
         peer.set_reference(p, v, a)
         peer.tau_d_prev[:] = ctrl.tau_d_prev  # the same rate-limit centre as qpwipe's
         tau_qp = ctrl.step(state).copy()
