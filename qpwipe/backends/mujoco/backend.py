@@ -35,7 +35,6 @@ default 2 substeps), while ``q``, ``dq`` and ``t`` are the state at the end of t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Literal
 
 import mujoco
@@ -45,62 +44,17 @@ from numpy.typing import NDArray
 from qpwipe._validation import finite_vector
 from qpwipe.backends.base import Backend, TorqueConvention
 from qpwipe.backends.mujoco.config import ForceSensorConfig, SceneConfig
+from qpwipe.backends.mujoco.contact_gate import PlaneContactGate
 from qpwipe.backends.mujoco.friction import PadFriction
 from qpwipe.backends.mujoco.ink import InkGrid
 from qpwipe.backends.mujoco.scene import build_scene
 from qpwipe.backends.mujoco.sensor import EstimatedWrench, ForceSensorModel
+from qpwipe.backends.mujoco.state import SimRobotState
+from qpwipe.backends.mujoco.tool_push import ToolPush
 from qpwipe.errors import BackendError, QpwipeValueError, TorqueLimitError
 from qpwipe.robot.description import robot_description
 from qpwipe.robot.model import RobotModel
-from qpwipe.robot.state import N_JOINTS, RobotState, TorqueCommand
-
-_PAIR_OFF_M = 1e3
-"""Margin shift [m] that keeps the pad-board pair from producing any force while the pad is off
-the board (plane collision)."""
-
-_REENTRY_DEPTH_M = 1e-3
-"""Depth [m] below the board surface beyond which a pad coming back over the board is not caught
-by it (it would have hit the side face, which the plane collision does not model)."""
-
-
-@dataclass(slots=True)
-class SimRobotState(RobotState):
-    """A :class:`~qpwipe.robot.state.RobotState` with the simulator's extra fields.
-
-    Attributes:
-        perturbed: True when the simulated robot is deliberately different from the controller's
-            nominal model (:class:`qpwipe.backends.mujoco.config.Perturbation`).
-        pad_normal_force_n: True (noise-free) force [N] with which the pad presses on the board,
-            along the board's inward normal (>= 0), from the same contact sample as the ideal
-            mode's ``f_ext`` before the sensor's noise and filter (what ``qpwipe wipe`` logs as
-            ``f_true`` and computes its force metrics from).
-        contact_wrench: True (noise-free) pad-board wrench [N, N m] (6,), as ``f_ext`` in the
-            ideal mode: base frame, about the tool point, the robot-on-board sign (its component
-            along the board's inward normal is ``pad_normal_force_n``).
-        coverage: Fraction of the ink wiped so far, in [0, 1].
-        torque_clipped: True when this cycle's command exceeded the torque limits and was clipped.
-    """
-
-    perturbed: bool = False
-    pad_normal_force_n: float = 0.0
-    contact_wrench: NDArray[np.float64] = field(default_factory=lambda: np.zeros(6))
-    coverage: float = 0.0
-    torque_clipped: bool = False
-
-    def copy(self) -> SimRobotState:
-        """Return an independent copy of this sample."""
-        return SimRobotState(
-            t=self.t,
-            q=self.q.copy(),
-            dq=self.dq.copy(),
-            f_ext=self.f_ext.copy(),
-            tau_J=None if self.tau_J is None else self.tau_J.copy(),
-            perturbed=self.perturbed,
-            pad_normal_force_n=self.pad_normal_force_n,
-            contact_wrench=self.contact_wrench.copy(),
-            coverage=self.coverage,
-            torque_clipped=self.torque_clipped,
-        )
+from qpwipe.robot.state import N_JOINTS, TorqueCommand
 
 
 class MujocoBackend(Backend):
@@ -184,8 +138,8 @@ class MujocoBackend(Backend):
         s = info.contact_sensor_adr
         self._sensor = self.data.sensordata[s : s + 10]
         self._tool_pos = self.data.site_xpos[info.tool_site_id]
-        self._pad_xipos = self.data.xipos[info.pad_body_id]
-        self._xfrc = self.data.xfrc_applied[info.pad_body_id]
+        self._push = ToolPush(self._tool_pos, self.data.xipos[info.pad_body_id],
+                              self.data.xfrc_applied[info.pad_body_id])
         self._tau_max = np.array(info.tau_max)
         self._tau_min = -self._tau_max
 
@@ -208,15 +162,10 @@ class MujocoBackend(Backend):
             robot = model if model is not None else RobotModel(pad=self.config.pad,
                                                                  robot=self.config.robot)
             self._estimator = EstimatedWrench(self.data, info, robot, self.sensor, self.period_s)
-        self._ext_force = np.zeros(3)
-        self._ext_torque = np.zeros(3)
-        self._ext_active = False
         self._pad_force = 0.0
         self._tool_board = (0.0, 0.0, 0.0)
-        self._half_x = 0.5 * self.config.board_size[0]
-        self._half_y = 0.5 * self.config.board_size[1]
+        self._gate = PlaneContactGate(self.model, info.contact_pair_id, self.config.board_size)
         self._gate_contact = self.config.board_collision == "plane"
-        self._contact_on = True
 
         self._friction = PadFriction(self.model, self.data, self.config, info)
 
@@ -327,10 +276,10 @@ class MujocoBackend(Backend):
         clipped = self._pending_clipped
         if clipped:
             self.clipped_cycles += 1
-        if self._ext_active:
-            self._update_xfrc()
+        if self._push.active:
+            self._push.apply()
         if self._gate_contact:
-            self._gate()
+            self._gate.update(self._tool_board)
         x_b, y_b, _ = self._tool_board
         self._friction.apply(self._pad_force, x_b, y_b)
         mujoco.mj_step(self.model, self.data, nstep=self._substeps)
@@ -352,13 +301,10 @@ class MujocoBackend(Backend):
         self._check_open()
         q = self._q_home.copy() if q is None else finite_vector("q", q, N_JOINTS)
         mujoco.mj_resetData(self.model, self.data)
-        self._contact_on = True
-        self._set_pair_enabled(True)
+        self._gate.enable()
         self._qpos[:] = q
         self._qvel[:] = 0.0
-        self._ext_active = False
-        self._ext_force[:] = 0.0
-        self._ext_torque[:] = 0.0
+        self._push.clear()
         self.data.xfrc_applied[:] = 0.0
         self.data.qfrc_applied[:] = 0.0
         self._friction.reset()
@@ -373,7 +319,7 @@ class MujocoBackend(Backend):
         self._pending_clipped = False
         self._update_state(False, wipe=False, prime=True)
         if self._gate_contact:
-            self._gate()
+            self._gate.update(self._tool_board)
             mujoco.mj_forward(self.model, self.data)
             self._update_state(False, wipe=False, prime=True)
         return self._state
@@ -384,7 +330,7 @@ class MujocoBackend(Backend):
             return
         self._closed = True
         del self._qpos, self._qvel, self._ctrl, self._act_force, self._bias
-        del self._sensor, self._tool_pos, self._pad_xipos, self._xfrc
+        del self._sensor, self._tool_pos, self._push
         self._friction.close()
         self._estimator = None  # it holds views into the data
         self.data = None
@@ -462,13 +408,8 @@ class MujocoBackend(Backend):
         remove it. It is not part of ``f_ext``, which reads the pad-board contact only.
         """
         self._check_open()
-        self._ext_force[:] = 0.0 if force is None else finite_vector("force", force, 3)
-        self._ext_torque[:] = 0.0 if torque is None else finite_vector("torque", torque, 3)
-        self._ext_active = bool(np.any(self._ext_force) or np.any(self._ext_torque))
-        if self._ext_active:
-            self._update_xfrc()
-        else:
-            self._xfrc[:] = 0.0
+        self._push.set(np.zeros(3) if force is None else finite_vector("force", force, 3),
+                       np.zeros(3) if torque is None else finite_vector("torque", torque, 3))
 
     # ------------------------------------------------------------------ internals
 
@@ -487,45 +428,16 @@ class MujocoBackend(Backend):
         if self._closed:
             raise BackendError("MujocoBackend is closed")
 
-    def _gate(self) -> None:
-        # Plane collision: the plane is infinite, so enable the pad-board pair only while the
-        # pad's centre is over the board; re-enable it only from above (or barely below) the
-        # surface, never deep inside, where the board's side face would have stopped the pad.
-        x_b, y_b, z_b = self._tool_board
-        over = abs(x_b) <= self._half_x and abs(y_b) <= self._half_y
-        if over == self._contact_on:
-            return
-        if over and z_b < -_REENTRY_DEPTH_M:
-            return
-        self._contact_on = over
-        self._set_pair_enabled(over)
-
-    def _set_pair_enabled(self, enabled: bool) -> None:
-        # MuJoCo detects a pair's contacts below margin + gap and makes forces below margin:
-        # margin = -1 km, gap = +1 km keeps the detection and removes the force.
-        pair = self.info.contact_pair_id
-        self.model.pair_margin[pair] = 0.0 if enabled else -_PAIR_OFF_M
-        self.model.pair_gap[pair] = 0.0 if enabled else _PAIR_OFF_M
-
     @property
     def contact_enabled(self) -> bool:
         """False while the pad is off the board (plane collision only): no contact then."""
-        return self._contact_on
+        return self._gate.enabled
 
     @property
     def friction_wrench(self) -> NDArray[np.float64]:
         """Friction the board applied to the pad during the last cycle: force [N] at the tool
         point and torque [N m] about the board normal, base frame, ``[f; m]`` (a copy)."""
         return np.concatenate([self._friction.force, self._friction.torque])
-
-    def _update_xfrc(self) -> None:
-        # xfrc_applied acts at the body's centre of mass: move the tool-point wrench there.
-        f = self._ext_force
-        r = self._tool_pos - self._pad_xipos
-        self._xfrc[:3] = f
-        self._xfrc[3] = self._ext_torque[0] + r[1] * f[2] - r[2] * f[1]
-        self._xfrc[4] = self._ext_torque[1] + r[2] * f[0] - r[0] * f[2]
-        self._xfrc[5] = self._ext_torque[2] + r[0] * f[1] - r[1] * f[0]
 
     def _update_state(self, clipped: bool, wipe: bool = True, prime: bool = False) -> None:
         state = self._state
@@ -583,3 +495,6 @@ class MujocoBackend(Backend):
         state.pad_normal_force_n = self._pad_force
         state.coverage = self.ink.coverage
         state.torque_clipped = clipped
+
+
+__all__ = ["MujocoBackend", "SimRobotState"]
