@@ -22,6 +22,10 @@ from qpwipe.control.qp import active_set
 from qpwipe.control.solver import QPProblem, SolveResult, SolveStatus
 from qpwipe.errors import QpwipeValueError
 
+PACKED_ORDER = ("H", "g", "C", "l", "u", "lb", "ub")
+"""The arrays of a :class:`~qpwipe.control.solver.QPProblem` buffer, in the order
+:func:`~qpwipe.control.qp.active_set.solve_packed` reads them."""
+
 STATUS = {
     active_set.SOLVED: SolveStatus.SOLVED,
     active_set.MAX_ITERATIONS: SolveStatus.MAX_ITERATIONS,
@@ -113,6 +117,12 @@ class ActiveSetSolver:
     """
 
     def __init__(self, n: int, n_in: int, settings: ActiveSetSettings | None = None) -> None:
+        offsets = QPProblem(n, n_in).layout.offsets
+        if sorted(offsets, key=offsets.__getitem__) != list(PACKED_ORDER):
+            raise QpwipeValueError(  # solve_packed reads the buffer in this order
+                f"QPProblem's buffer holds {sorted(offsets, key=offsets.__getitem__)}, "
+                f"solve_packed expects {list(PACKED_ORDER)}"
+            )
         self.settings = settings if settings is not None else ActiveSetSettings()
         self.n = n
         self.n_in = n_in
@@ -125,7 +135,8 @@ class ActiveSetSolver:
 
     def solve(self, problem: QPProblem, reinitialise: bool = False) -> SolveResult:
         """Solve ``problem``; ``reinitialise`` starts from the unconstrained minimum instead of
-        the previous active set."""
+        the previous active set. When the status is not SOLVED, ``result.x`` holds the last
+        iterate (MAX_ITERATIONS) or the previous solution (the other failures)."""
         if problem.n != self.n or problem.n_in != self.n_in:
             raise QpwipeValueError(
                 f"problem size (n={problem.n}, n_in={problem.n_in}) does not match the solver "
@@ -145,7 +156,8 @@ class ActiveSetSolver:
     def set_active_set(self, constraints: list[tuple[int, int]]) -> None:
         """Start the next solve from these constraints as ``(index, side)`` (see
         :attr:`active_set`); each is kept only if it fits the next problem (a bounded side, a
-        normal independent of those before it, a non-negative multiplier).
+        normal independent of those before it, a non-negative multiplier). No effect with
+        ``warm_start`` off.
 
         Raises:
             QpwipeValueError: more than n constraints, an index out of range, a side not
