@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from qpwipe.apps.render.gl import RenderError
 from qpwipe.apps.render.run_record import RunRecord, load_run
 from qpwipe.errors import QpwipeValueError
-from qpwipe.robot.model import TOOL_FRAME, RobotModel, find_panda_description
+from qpwipe.robot.model import TOOL_FRAME, find_panda_description
 
 TIMELINE = "sim_time"
 """The recording's timeline: simulated time [s]."""
@@ -224,7 +224,7 @@ def _log_robot(rr: Any, record: RunRecord, poses: NDArray[np.int64], columns: An
     """Link meshes (static) and link poses (columns) from Pinocchio FK of the logged q."""
     import pinocchio as pin
 
-    robot = RobotModel(pad=record.scenario.scene.pad)
+    robot = record.scenario.robot_model()  # the run's robot ([robot] model) and pad
     description = find_panda_description()  # the Panda's meshes serve both robots
     geometry = link_geometry(robot.urdf_path, description)
     model, data = robot.model, robot.data

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from qpwipe.errors import ConfigError
+from qpwipe.robot.description import DEFAULT_ROBOT, ROBOT_NAMES
 
 
 @dataclass(frozen=True, slots=True)
@@ -23,6 +24,8 @@ class StubConfig:
     TOML keys have the same names, at the top level or in a ``[stub]`` table).
 
     Attributes:
+        robot: The robot the stub is: ``"fr3"`` (the default) or ``"panda"``; its plant, the URDF
+            it serves (GetRobotModel), its gravity compensation and its limits.
         plant: ``"mujoco"`` (the whiteboard scene, Pinocchio fallback) or ``"pinocchio"``.
         q_start: Initial joint configuration [rad] (the model's home by default).
         joint_damping: Viscous joint damping of the Pinocchio plant [N m s/rad].
@@ -35,8 +38,13 @@ class StubConfig:
         handshake_timeout_s: A new connection must send Connect within this time [s].
         message_timeout_s: A started TCP message must be complete within this time [s].
         log_level: Level of the ``qpwipe.stub`` logger when run by :func:`qpwipe.cli.stub.main`.
+        force_reading: Report the plant's contact wrench in ``O_F_ext_hat_K``,
+            ``K_F_ext_hat_K`` and ``tau_ext_hat_filtered``; False reports zeros whatever the
+            plant touches, as a robot with a broken external-force estimate would (and as
+            simulators without contact forces do), to test what a client makes of that.
     """
 
+    robot: str = DEFAULT_ROBOT
     plant: str = "mujoco"
     q_start: tuple[float, ...] | None = None
     joint_damping: float = 0.0
@@ -46,8 +54,11 @@ class StubConfig:
     handshake_timeout_s: float = 2.0
     message_timeout_s: float = 1.0
     log_level: str = "INFO"
+    force_reading: bool = True
 
     def __post_init__(self) -> None:
+        if self.robot not in ROBOT_NAMES:
+            raise ConfigError(f"stub.robot must be one of {list(ROBOT_NAMES)}, got {self.robot!r}")
         if self.plant not in ("mujoco", "pinocchio"):
             raise ConfigError(f"stub.plant must be 'mujoco' or 'pinocchio', got {self.plant!r}")
         if self.q_start is not None:
@@ -66,6 +77,9 @@ class StubConfig:
         for name in ("handshake_timeout_s", "message_timeout_s"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"stub.{name} must be > 0")
+        if not isinstance(self.force_reading, bool):
+            raise ConfigError(f"stub.force_reading must be true or false, got "
+                              f"{self.force_reading!r}")
         if logging.getLevelName(str(self.log_level).upper()) not in range(0, 100):
             raise ConfigError(f"stub.log_level {self.log_level!r} is not a logging level")
 
@@ -100,7 +114,7 @@ class StubConfig:
             value = getattr(self, f.name)
             if value is None:
                 continue
-            if isinstance(value, str):
+            if isinstance(value, str | bool):
                 lines.append(f"{f.name} = {json.dumps(value)}")
             elif isinstance(value, tuple):
                 lines.append(f"{f.name} = [{', '.join(repr(float(v)) for v in value)}]")
