@@ -32,7 +32,10 @@ from qpwipe._validation import finite_vector, nonnegative_float, positive_float
 from qpwipe.control import _kernels
 from qpwipe.control._packed import Packed, PackedArray, PackedBool, PackedFloat
 from qpwipe.control.constraints import JointAccelerationBounds, TorqueBounds
-from qpwipe.control.solver import ProxQPSolver, QPProblem, QPSolver, SolverSettings, SolveStatus
+from qpwipe.control.qp.active_set_solver import ActiveSetSolver
+from qpwipe.control.qp.fused_step import FusedStep
+from qpwipe.control.qp.solvers import make_solver
+from qpwipe.control.solver import QPProblem, QPSolver, SolverSettings, SolveStatus
 from qpwipe.control.tasks import (
     FORCE_INDEX,
     N_DDQ,
@@ -79,7 +82,7 @@ class ControllerConfig:
             torque_margin [-], rate_margin [-]: margins of the hard limits.
         state_limit_tolerance_rad [rad]: how far beyond a position limit a state may be
             before ``step`` rejects it.
-        solver: proxsuite settings.
+        solver: which solver (``name``: ``"proxsuite"`` or ``"active_set"``) and its settings.
     """
 
     dt: float = 1e-3
@@ -145,7 +148,9 @@ class StepDiagnostics:
         iterations: Solver iterations.
         solve_time_us, build_time_us, dynamics_time_us, step_time_us: timings [µs]:
             dynamics is the state check and Pinocchio's ``computeAllTerms``, build the tool
-            terms and the QP assembly, solve the solver's call, step the whole step.
+            terms and the QP assembly, solve the solver's call, step the whole step. With
+            the active-set solver the assembly, the solve and the torque are one compiled
+            call, timed as solve (build is then 0).
         safe_fallback: True when the safe hold torque was returned instead of the QP's.
         failures: Total number of failed solves.
         tracking_error: Tool position error p_ref - p [m] and orientation error [rad], base,
@@ -305,9 +310,8 @@ class Controller(Packed):
     Args:
         robot: The robot model (a default Panda with the wiping pad when None).
         config: Gains, weights and margins.
-        solver: Another QP solver (e.g. :class:`~qpwipe.control.solver.QpsolversSolver`);
-        proxsuite's
-            dense solver, built once and warm-started, by default.
+        solver: Another QP solver (e.g. :class:`~qpwipe.control.solver.QpsolversSolver`); by
+            default the one ``config.solver.name`` names, built once and warm-started.
 
     Usage::
 
@@ -377,7 +381,7 @@ class Controller(Packed):
         self.torque_bounds = TorqueBounds(limits, cfg.dt, cfg.torque_margin, cfg.rate_margin)
         self.problem = QPProblem(N_VARIABLES, N_DDQ)
         self.solver: QPSolver = (
-            solver if solver is not None else ProxQPSolver(N_VARIABLES, N_DDQ, cfg.solver)
+            solver if solver is not None else make_solver(cfg.solver, N_VARIABLES, N_DDQ)
         )
         self.command = TorqueCommand()
         self.diagnostics = StepDiagnostics()
@@ -396,6 +400,9 @@ class Controller(Packed):
         self._tmp6 = np.zeros(6)
         self._bind_compiled_buffers()
         self._extra_tasks: list[Task] = []
+        # the active-set solver runs fused with the assembly and the torque (one compiled call)
+        self._fused = (FusedStep(self, self.solver) if isinstance(self.solver, ActiveSetSolver)
+                       else None)
 
     def _bind_compiled_buffers(self) -> None:
         """Lay the arrays the compiled path reads and writes out in a few buffers (see
@@ -623,9 +630,15 @@ class Controller(Packed):
         terms = self.terms
         pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
         t1 = time.perf_counter_ns()
-        self._build(state)
-        t2 = time.perf_counter_ns()
-        result = self.solver.solve(self.problem)
+        fused = self._fused
+        if fused is not None and fused.solver is self.solver and not self._extra_tasks:
+            result = fused.step(state)  # assemble, solve and, when solved, finish
+            t2 = t1
+        else:
+            fused = None
+            self._build(state)
+            t2 = time.perf_counter_ns()
+            result = self.solver.solve(self.problem)
         diag = self.diagnostics
         diag.cycle += 1
         diag.status = result.status
@@ -633,10 +646,11 @@ class Controller(Packed):
         diag.solve_time_us = result.solve_time_us
         if result.status is SolveStatus.SOLVED:
             x = result.x
-            _kernels.finish(
-                x, self._params, self.problem.buffer, self._work, terms.buffer,
-                self._command_buffer, self._active,
-            )
+            if fused is None:
+                _kernels.finish(
+                    x, self._params, self.problem.buffer, self._work, terms.buffer,
+                    self._command_buffer, self._active,
+                )
             self.command.safe = False
             diag.safe_fallback = False
             if self._extra_tasks:

@@ -124,11 +124,20 @@ class QPProblem:
         )
 
 
+SOLVER_NAMES = ("proxsuite", "active_set")
+"""The controller's solvers by :attr:`SolverSettings.name`: proxsuite's dense solver
+(:class:`ProxQPSolver`) and the compiled dual active-set solver
+(:class:`qpwipe.control.qp.ActiveSetSolver`, whose solve runs fused with the assembly)."""
+
+
 @dataclass(slots=True)
 class SolverSettings:
-    """proxsuite settings for the per-cycle solve.
+    """Which solver the controller uses, and its settings for the per-cycle solve.
 
     Attributes:
+        name: ``"proxsuite"`` or ``"active_set"`` (:data:`SOLVER_NAMES`); the active-set
+            solver reads ``max_iter`` and ``warm_start`` only (its tolerances are those of
+            :class:`qpwipe.control.qp.ActiveSetSettings`).
         eps_abs: Absolute tolerance on the primal and dual residuals.
         eps_rel: Relative tolerance.
         max_iter: Iteration limit.
@@ -138,6 +147,7 @@ class SolverSettings:
             TSID's proxsuite wrapper does; for comparison only.
     """
 
+    name: str = "proxsuite"
     eps_abs: float = 1e-8
     eps_rel: float = 0.0
     max_iter: int = 200
@@ -146,6 +156,11 @@ class SolverSettings:
     reinitialise: bool = False
 
     def __post_init__(self) -> None:
+        if self.name not in SOLVER_NAMES:
+            raise QpwipeValueError(
+                f"solver name must be one of {', '.join(map(repr, SOLVER_NAMES))}, "
+                f"got {self.name!r}"
+            )
         positive_float("eps_abs", self.eps_abs)
         if self.max_iter < 1:
             raise QpwipeValueError(f"max_iter must be >= 1, got {self.max_iter}")

@@ -3,7 +3,7 @@
 :func:`record_wipe_qps` runs the wiping task of a scenario on the MuJoCo backend (lockstep, as
 fast as it goes) and, after each :meth:`~qpwipe.control.controller.Controller.step`, copies the
 cycle's :class:`~qpwipe.control.solver.QPProblem` (H, g, C, l, u, lb, ub) and the solution
-the controller's solver returned (by default proxsuite, warm-started, as the controller calls
+the controller's solver returned (the scenario's ``[solver]``, warm-started, as the controller calls
 it). Cycles on which the behaviour held instead of stepping (a fault's hold, the end) have no QP
 and are skipped. :class:`RecordedQPs` holds the stacked arrays, in float64, and saves them to
 ``.npz``.
@@ -44,6 +44,7 @@ class RecordedQPs:
         status: That solve's :class:`~qpwipe.control.solver.SolveStatus`, as its index in
             the enum's order (``RecordedQPs.status_of(k)`` gives the member).
         iterations: That solve's iteration count.
+        tau: The total joint torque the controller commanded on that cycle [N m] (count, 7).
         t: The state's time [s]. phase: The behaviour's phase (its int value).
     """
 
@@ -57,6 +58,7 @@ class RecordedQPs:
     x: NDArray[np.float64]
     status: NDArray[np.int64]
     iterations: NDArray[np.int64]
+    tau: NDArray[np.float64]
     t: NDArray[np.float64]
     phase: NDArray[np.int64]
 
@@ -98,7 +100,7 @@ def record_wipe_qps(scenario: Scenario | None = None, max_cycles: int | None = N
                     solver: QPSolver | None = None) -> RecordedQPs:
     """Run the wiping task of ``scenario`` (defaults when None) in simulation and record the
     controller's QP of every cycle it stepped, up to ``max_cycles`` control cycles; the
-    controller solves with ``solver`` (its proxsuite solver when None), whose solutions are
+    controller solves with ``solver`` (the scenario's ``[solver]`` when None), whose solutions are
     recorded.
 
     Raises:
@@ -127,6 +129,7 @@ def record_wipe_qps(scenario: Scenario | None = None, max_cycles: int | None = N
         x = np.zeros((capacity, n))
         status = np.zeros(capacity, dtype=np.int64)
         iterations = np.zeros(capacity, dtype=np.int64)
+        torques = np.zeros((capacity, controller.command.tau_total.shape[0]))
         times = np.zeros(capacity)
         phases = np.zeros(capacity, dtype=np.int64)
         count = [0]
@@ -143,6 +146,7 @@ def record_wipe_qps(scenario: Scenario | None = None, max_cycles: int | None = N
             x[k] = controller.solver.result.x
             status[k] = _STATUS_CODES[diagnostics.status]
             iterations[k] = diagnostics.iterations
+            torques[k] = command.tau_total
             times[k] = state.t
             phases[k] = int(behaviour.phase)
             count[0] = k + 1
@@ -161,5 +165,6 @@ def record_wipe_qps(scenario: Scenario | None = None, max_cycles: int | None = N
     return RecordedQPs(
         **{name: array[:k].copy() for name, array in arrays.items()},
         x=x[:k].copy(), status=status[:k].copy(), iterations=iterations[:k].copy(),
+        tau=torques[:k].copy(),
         t=times[:k].copy(), phase=phases[:k].copy(),
     )

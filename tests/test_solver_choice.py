@@ -1,0 +1,226 @@
+"""The controller's solver by name (``[solver] name``), the two solvers against each other on
+whole runs, and the fused step (assembly, active-set solve, torque in one compiled call)
+against its parts applied one by one.
+
+Oracles: proxsuite as the controller runs it (the design's solver), on every cycle of the
+default run and of a run on a friction-1.0 board; the parts of the step (``assemble``, the
+solver's ``solve``, ``finish``) called separately on the same inputs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpwipe.apps.bench.qp_record import RecordedQPs, record_wipe_qps
+from qpwipe.apps.scenario import scenario_from_dict
+from qpwipe.backends.mujoco.backend import MujocoBackend
+from qpwipe.behaviours.wiping import Board, WipingBehaviour
+from qpwipe.control import _kernels
+from qpwipe.control.controller import Controller, ControllerConfig
+from qpwipe.control.qp import ActiveSetSolver
+from qpwipe.control.qp.fused_step import FusedStep
+from qpwipe.control.qp.solvers import make_solver
+from qpwipe.control.solver import ProxQPSolver, QPProblem, SolverSettings, SolveStatus
+from qpwipe.errors import ConfigError, QpwipeValueError
+from qpwipe.realtime.config import LoopConfig
+from qpwipe.realtime.loop import ControlLoop
+from qpwipe.robot.model import RobotModel
+from qpwipe.robot.state import RobotState
+
+X_TOLERANCE = 1e-6
+"""Largest |x_active_set - x_proxsuite| on a cycle's QP (x = [ddq rad/s^2; f_n N])."""
+TORQUE_TOLERANCE_NM = 1e-6
+"""Largest difference of the commanded torques of two whole runs [N m]."""
+TIGHT_EPS_ABS = 1e-12
+"""proxsuite's tolerance where it is the oracle. At the controller's eps_abs = 1e-8 its
+point is up to 7e-5 away from the exact solution on one QP of the default run (H's smallest
+eigenvalue is 1e-3 there: a residual of 1e-8 allows an error of 1e-5 in x), so a 1e-6
+comparison needs proxsuite solved tighter."""
+RUNS = {"default": {}, "friction-1.0": {"scene": {"board_friction": 1.0}}}
+
+
+def scenario(run: str, **solver: object):
+    return scenario_from_dict({**RUNS[run], "solver": solver})
+
+
+@pytest.fixture(scope="module", params=list(RUNS))
+def runs(request) -> tuple[str, dict[str, RecordedQPs]]:
+    """One whole run (the task of the defaults, about 20 800 cycles) with proxsuite as the
+    controller runs it, with proxsuite at TIGHT_EPS_ABS, and with the active-set solver."""
+    name = request.param
+    return name, {
+        "proxsuite": record_wipe_qps(scenario(name, name="proxsuite")),
+        "proxsuite_tight": record_wipe_qps(scenario(name, name="proxsuite",
+                                                    eps_abs=TIGHT_EPS_ABS)),
+        "active_set": record_wipe_qps(scenario(name, name="active_set")),
+    }
+
+
+# ----------------------------------------------------------------- choosing the solver
+def test_the_solver_is_chosen_by_name() -> None:
+    assert SolverSettings().name == "proxsuite"
+    assert isinstance(Controller().solver, ProxQPSolver)
+    assert Controller()._fused is None
+    settings = SolverSettings(name="active_set", max_iter=37, warm_start=False)
+    solver = make_solver(settings, 8, 7)
+    assert isinstance(solver, ActiveSetSolver)
+    assert solver.settings.max_iter == 37 and not solver.settings.warm_start
+    ctrl = Controller(config=ControllerConfig(solver=SolverSettings(name="active_set")))
+    assert isinstance(ctrl.solver, ActiveSetSolver)
+    assert isinstance(ctrl._fused, FusedStep) and ctrl._fused.solver is ctrl.solver
+    with pytest.raises(QpwipeValueError, match=r"'proxsuite', 'active_set'.*'daqp'"):
+        SolverSettings(name="daqp")
+
+
+def test_the_scenario_names_the_solver() -> None:
+    assert scenario_from_dict({}).controller.solver.name == "proxsuite"
+    assert scenario_from_dict(
+        {"solver": {"name": "active_set"}}).controller.solver.name == "active_set"
+    with pytest.raises(ConfigError, match=r"solver.*name.*'proxsuite', 'active_set'"):
+        scenario_from_dict({"solver": {"name": "osqp"}})
+
+
+def test_fused_step_refuses_a_solver_of_another_size() -> None:
+    with pytest.raises(QpwipeValueError, match="n=6, n_in=7"):
+        FusedStep(Controller(), ActiveSetSolver(6, 7))
+
+
+# ----------------------------------------------------------------- the two solvers agree
+def test_active_set_matches_proxsuite_on_every_cycle_of_the_run(runs) -> None:
+    """On each QP of the proxsuite run, the active-set solver and proxsuite at TIGHT_EPS_ABS,
+    each warm-started through the cycles as the controller calls it, agree to 1e-6; where
+    the run's own proxsuite (eps_abs 1e-8) differs from the active-set point by more than
+    that, the active-set point is the exact one (tight proxsuite's)."""
+    name, recorded = runs
+    run = recorded["proxsuite"]
+    assert run.count > 20_000
+    assert np.all(run.status == list(SolveStatus).index(SolveStatus.SOLVED))
+    active_set = ActiveSetSolver(8, 7)
+    tight = ProxQPSolver(8, 7, SolverSettings(eps_abs=TIGHT_EPS_ABS, max_iter=1000))
+    problem = QPProblem(8, 7)
+    to_tight = np.zeros(run.count)
+    to_run = np.zeros(run.count)
+    for k in range(run.count):
+        run.problem(k, problem)
+        x = active_set.solve(problem).x
+        assert active_set.result.status is SolveStatus.SOLVED, (name, k)
+        assert tight.solve(problem).status is SolveStatus.SOLVED, (name, k)
+        to_tight[k] = np.max(np.abs(x - tight.result.x))
+        to_run[k] = np.max(np.abs(x - run.x[k]))
+        if to_run[k] > X_TOLERANCE:
+            run_to_tight = np.max(np.abs(run.x[k] - tight.result.x))
+            assert to_tight[k] < 1e-2 * run_to_tight, (name, k, to_tight[k], run_to_tight)
+    worst = int(np.argmax(to_tight))
+    assert to_tight[worst] <= X_TOLERANCE, (name, worst, to_tight[worst])
+    assert 0.0 < to_tight[worst] and np.median(to_run) > 0.0  # something was compared
+
+
+def test_whole_runs_command_the_same_torques(runs) -> None:
+    """The task run closed loop with the active-set solver (through the fused step) and with
+    proxsuite at TIGHT_EPS_ABS: the same cycles and phases, the torques within 1e-6 N m on
+    every cycle."""
+    name, recorded = runs
+    proxsuite_run, active_set_run = recorded["proxsuite_tight"], recorded["active_set"]
+    assert active_set_run.count == proxsuite_run.count
+    np.testing.assert_array_equal(active_set_run.phase, proxsuite_run.phase)
+    for run in (proxsuite_run, active_set_run):
+        assert np.all(run.status == list(SolveStatus).index(SolveStatus.SOLVED))
+    difference = np.abs(active_set_run.tau - proxsuite_run.tau)
+    assert float(difference.max()) <= TORQUE_TOLERANCE_NM, (
+        name, np.unravel_index(np.argmax(difference), difference.shape), difference.max())
+    assert float(np.abs(proxsuite_run.tau).max()) > 10.0  # torques of a real run compared
+
+
+# ----------------------------------------------------------------- the fused step
+SHORT_TASK = {"laps": 1, "lap_duration_s": 1.5, "force_ramp_s": 0.2, "done_hold_s": 0.1,
+              "descend_speed_m_s": 0.03, "hover_height_m": 0.01, "approach_velocity_m_s": 0.5,
+              "approach_acceleration_m_s2": 2.0}
+"""The whole task in about 5900 cycles (free space, contact, a fast lap with torque rows
+active, lift-off)."""
+
+
+def parts_one_by_one(ctrl: Controller, state: RobotState) -> SolveStatus:
+    """The step after Pinocchio as three calls: the assembly, the solver's solve, finish."""
+    terms = ctrl.terms
+    pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
+    _kernels.assemble(state.q, state.dq, state.f_ext, *terms.pinocchio_views, terms.buffer,
+                      ctrl._params, ctrl.problem.buffer, ctrl._work)
+    result = ctrl.solver.solve(ctrl.problem)
+    if result.status is SolveStatus.SOLVED:
+        _kernels.finish(result.x, ctrl._params, ctrl.problem.buffer, ctrl._work, terms.buffer,
+                        ctrl._command_buffer, ctrl._active)
+    return result.status
+
+
+def test_the_fused_step_is_its_parts_applied_one_by_one() -> None:
+    """On every cycle of a short wiping run (MuJoCo) driven by the fused controller, a second
+    controller given the same parameters, filter state and warm start applies the parts one
+    by one to the same state: the same QP, solution, torque, integrators, flags and active
+    set, bit for bit."""
+    sc = scenario_from_dict({"task": SHORT_TASK, "solver": {"name": "active_set"}})
+    robot = RobotModel(pad=sc.scene.pad)
+    fused = Controller(robot, sc.controller)
+    parts = Controller(robot, sc.controller)
+    assert fused._fused is not None
+    compared = {"cycles": 0, "torque_rows_active": 0, "in_contact": 0}
+    original: Callable[[RobotState], np.ndarray] = fused.step
+    solver = parts.solver
+    assert isinstance(solver, ActiveSetSolver)
+
+    def step(state: RobotState) -> np.ndarray:
+        for buffer in ("_params", "_work"):
+            np.copyto(getattr(parts, buffer), getattr(fused, buffer))
+        np.copyto(solver.workspace, fused.solver.workspace)  # type: ignore[attr-defined]
+        status = parts_one_by_one(parts, state)
+        tau = original(state)
+        assert status is fused.diagnostics.status is SolveStatus.SOLVED
+        for name in ("_params", "_work", "_command_buffer", "_active"):
+            np.testing.assert_array_equal(getattr(parts, name), getattr(fused, name), name)
+        np.testing.assert_array_equal(parts.problem.buffer, fused.problem.buffer)
+        np.testing.assert_array_equal(solver.result.x, fused.solver.result.x)
+        np.testing.assert_array_equal(solver.workspace, fused.solver.workspace)
+        np.testing.assert_array_equal(parts.command.tau_total, tau)
+        compared["cycles"] += 1
+        compared["torque_rows_active"] += bool(fused._active[:2].any())
+        compared["in_contact"] += fused.in_contact
+        return tau
+
+    fused.step = step  # type: ignore[method-assign]
+    backend = MujocoBackend(sc.scene, sc.sensor)
+    try:
+        point = backend.board_surface_point
+        board = Board((float(point[0]), float(point[1]), float(point[2])),
+                      tuple(tuple(r) for r in backend.board_rotation.tolist()))
+        behaviour = WipingBehaviour(fused, board, sc.task)
+        loop = ControlLoop(behaviour, backend, LoopConfig(realtime=False, capacity=8000))
+        loop.run(max_cycles=7000, should_stop=lambda: behaviour.done)
+    finally:
+        backend.close()
+    assert behaviour.done
+    assert compared["cycles"] > 5000
+    assert compared["in_contact"] > 1000
+    assert compared["torque_rows_active"] >= 10
+
+
+def test_an_added_task_takes_the_unfused_path(robot) -> None:
+    """A task added with add_task is assembled in Python between the assembly and the solve:
+    the active-set controller then steps through the parts, as proxsuite's does."""
+    from qpwipe.control.tasks import PostureTask
+
+    q = robot.q_home + 0.05
+    states = [RobotState.from_values(q + 0.01 * i, np.full(7, 0.05 * i)) for i in range(4)]
+    torques = []
+    for name in ("proxsuite", "active_set"):
+        ctrl = Controller(robot, ControllerConfig(solver=SolverSettings(name=name)))
+        extra = PostureTask(robot.q_home + 0.2, name="second_posture", weight=0.5, kp=10.0,
+                            kd=1.0)
+        ctrl.add_task(extra)
+        pose = robot.tool_pose(q)
+        ctrl.tracking.set_reference(pose.translation + 0.003, rotation=pose.rotation)
+        torques.append(np.array([ctrl.step(state).copy() for state in states]))
+        assert ctrl.diagnostics.build_time_us > 0.0  # the assembly ran apart from the solve
+    np.testing.assert_allclose(torques[1], torques[0], atol=TORQUE_TOLERANCE_NM)
