@@ -1,9 +1,15 @@
 """Latency of ``Controller.step`` for the whiteboard-wiping QP in contact.
 
-Four controllers run side by side, each on its own plant, interleaved in blocks of cycles so
+The controllers run side by side, each on its own plant, interleaved in blocks of cycles so
 that machine noise hits all of them alike:
 
-* ``qpwipe``: the controller as shipped (proxsuite dense QP built once, ``update`` + warm start);
+* ``qpwipe-active_set``: the controller with ``[solver] name = "active_set"``: after
+  Pinocchio's ``computeAllTerms``, the assembly, qpwipe's compiled dual active-set solve
+  (warm-started) and the torque in one compiled call;
+* ``qpwipe-proxsuite``: the controller with ``[solver] name = "proxsuite"`` (proxsuite dense QP
+  built once, ``update`` + warm start, between the compiled assembly and the torque);
+
+  the controller's default solver comes first, and the ratios are to it;
 * ``qpsolvers-proxqp``: the same QP through ``qpsolvers.solve_problem(..., solver="proxqp")``;
 * ``init-every-cycle``: proxsuite with ``init()`` on every cycle and no warm start (how TSID's
   proxsuite wrapper uses it);
@@ -15,10 +21,17 @@ with regularised Coulomb friction, mu = 0.5) while the controller wipes the seed
 
 Usage::
 
-    python benchmarks/step_latency.py [--cycles 20000] [--block 500] [--json PATH]
+    python benchmarks/step_latency.py [--cycles 20000] [--block 500] [--warm-cycles 5000]
+                                      [--json PATH]
 
-Prints a table (µs) and, for ``qpwipe``, where the time goes (dynamics terms, QP build, solve,
-rest), and writes everything as JSON. Never asserts a timing.
+Each controller's steps are timed in the closed loop (its plant's forward dynamics between
+two steps, as in a real loop: the step starts with cold caches) and, with ``--warm-cycles``,
+back to back: the closed loop's last states and references replayed one step after another
+without the plant, interleaved by blocks as well (``warm`` in the JSON).
+
+Prints a table (µs) and, for the qpwipe controllers, where the time goes (dynamics terms, QP
+build, solve, rest; with the active-set solver the build is inside the fused call, counted as
+solve), and writes everything as JSON. Never asserts a timing.
 """
 
 from __future__ import annotations
@@ -38,7 +51,8 @@ from qpwipe.apps.machine import machine_info
 from qpwipe.backends.pinocchio_sim import PinocchioBackend
 from qpwipe.baselines.impedance import ImpedanceConfig, ImpedanceController
 from qpwipe.control.controller import Controller
-from qpwipe.control.solver import ProxQPSolver, QpsolversSolver, SolverSettings
+from qpwipe.control.qp.solvers import make_solver
+from qpwipe.control.solver import SOLVER_NAMES, ProxQPSolver, QpsolversSolver, SolverSettings
 from qpwipe.control.tasks import N_DDQ, N_VARIABLES
 from qpwipe.motion import CircularPath, PathTrajectory, TrapezoidalProfile
 from qpwipe.robot.model import RobotModel
@@ -74,6 +88,9 @@ class Variant:
     plant: PinocchioBackend
     command_source: object
     times_ns: list[int] = field(default_factory=list)
+    warm_ns: list[int] = field(default_factory=list)
+    replay: list[tuple[RobotState, np.ndarray, np.ndarray, np.ndarray]] = field(
+        default_factory=list)
     breakdown: list[tuple[float, float, float, float]] = field(default_factory=list)
 
 
@@ -94,7 +111,10 @@ def make_variants(robot: RobotModel, q0: np.ndarray, rotation: np.ndarray) -> li
         plant.reset(q0)
         return Variant(name, ctrl.step, set_ref, plant, ctrl)
 
-    variants.append(qp_variant("qpwipe", None))
+    default = SolverSettings().name
+    for name in sorted(SOLVER_NAMES, key=lambda name: name != default):
+        variants.append(qp_variant(f"qpwipe-{name}", make_solver(
+            SolverSettings(name=name), N_VARIABLES, N_DDQ)))
     variants.append(qp_variant("qpsolvers-proxqp", QpsolversSolver(N_VARIABLES, N_DDQ, "proxqp")))
     variants.append(qp_variant("init-every-cycle", ProxQPSolver(
         N_VARIABLES, N_DDQ, SolverSettings(warm_start=False, reinitialise=True))))
@@ -127,7 +147,7 @@ def percentiles_us(samples_ns: list[int]) -> dict[str, float]:
     }
 
 
-def run(cycles: int, block: int, warmup: int) -> dict[str, object]:
+def run(cycles: int, block: int, warmup: int, warm_cycles: int = 0) -> dict[str, object]:
     robot = RobotModel()
     rotation = robot.tool_pose(robot.q_home).rotation
     centre = np.array([0.5, 0.0, BOARD_Z])
@@ -161,6 +181,8 @@ def run(cycles: int, block: int, warmup: int) -> dict[str, object]:
                     t1 = time.perf_counter_ns()
                     if done + k >= warmup:
                         var.times_ns.append(t1 - t0)
+                        if done + k >= warmup + cycles - warm_cycles:
+                            var.replay.append((state.copy(), p.copy(), v.copy(), a.copy()))
                         if diag is not None:
                             var.breakdown.append((diag.dynamics_time_us, diag.build_time_us,
                                                   diag.solve_time_us, diag.step_time_us))
@@ -168,17 +190,29 @@ def run(cycles: int, block: int, warmup: int) -> dict[str, object]:
                     state = var.plant.read()
                 states[var.name] = state
             done += n
+        # back to back: the last states replayed without the plant between two steps
+        for start in range(0, warm_cycles, block):
+            for var in variants:
+                for state, p_k, v_k, a_k in var.replay[start:start + block]:
+                    var.set_reference(p_k, v_k, a_k)
+                    t0 = time.perf_counter_ns()
+                    var.step(state)
+                    t1 = time.perf_counter_ns()
+                    var.warm_ns.append(t1 - t0)
     finally:
         if gc_was_enabled:
             gc.enable()
     results: dict[str, object] = {"machine": machine_info(), "cycles": cycles, "block": block,
-                                  "warmup": warmup, "variants": {}}
+                                  "warmup": warmup, "warm_cycles": warm_cycles,
+                                  "default": variants[0].name, "variants": {}}
     base = percentiles_us(variants[0].times_ns)
     for var in variants:
         times = percentiles_us(var.times_ns)
         stats: dict[str, object] = dict(times)
-        stats["ratio_p50_to_qpwipe"] = times["p50"] / base["p50"]
-        stats["ratio_p99_to_qpwipe"] = times["p99"] / base["p99"]
+        stats["ratio_p50_to_default"] = times["p50"] / base["p50"]
+        stats["ratio_p99_to_default"] = times["p99"] / base["p99"]
+        if var.warm_ns:
+            stats["warm"] = percentiles_us(var.warm_ns)
         ctrl = var.command_source
         diag = getattr(ctrl, "diagnostics", None)
         if diag is not None:
@@ -193,8 +227,8 @@ def run(cycles: int, block: int, warmup: int) -> dict[str, object]:
                 "rest": float(np.median(rest)),
             }
         results["variants"][var.name] = stats  # type: ignore[index]
-    final = states["qpwipe"]
-    results["qpwipe_final_force_n"] = float(-final.f_ext[2])
+    results["final_force_n"] = {var.name: float(-states[var.name].f_ext[2])
+                                for var in variants}
     return results
 
 
@@ -203,15 +237,20 @@ def print_table(results: dict[str, object]) -> None:
     assert isinstance(variants, dict)
     print(f"Controller.step latency, wiping QP in contact, {results['cycles']} cycles per "
           f"controller, interleaved blocks of {results['block']} (µs)")
+    print(f"ratios to the default, {results['default']}; warm: back to back, "
+          f"{results['warm_cycles']} cycles")
     print(f"{'controller':18s} {'p50':>8s} {'p90':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>9s} "
-          f"{'p50 x':>7s} {'p99 x':>7s}")
+          f"{'p50 x':>7s} {'p99 x':>7s} {'warm p50':>9s} {'warm p99':>9s}")
     for name, s in variants.items():
+        warm = s.get("warm", {"p50": float("nan"), "p99": float("nan")})
         print(f"{name:18s} {s['p50']:8.1f} {s['p90']:8.1f} {s['p99']:8.1f} {s['p99.9']:8.1f} "
-              f"{s['max']:9.1f} {s['ratio_p50_to_qpwipe']:7.2f} {s['ratio_p99_to_qpwipe']:7.2f}")
-    b = variants["qpwipe"].get("breakdown_p50_us")
-    if b:
-        print("qpwipe step, median breakdown (µs): " +
-              ", ".join(f"{k} {v:.1f}" for k, v in b.items()))
+              f"{s['max']:9.1f} {s['ratio_p50_to_default']:7.2f} "
+              f"{s['ratio_p99_to_default']:7.2f} {warm['p50']:9.1f} {warm['p99']:9.1f}")
+    for name, s in variants.items():
+        b = s.get("breakdown_p50_us")
+        if b and name.startswith("qpwipe-"):
+            print(f"{name} step, median breakdown (µs): " +
+                  ", ".join(f"{k} {v:.1f}" for k, v in b.items()))
     print(f"machine: {results['machine']}")
 
 
@@ -222,11 +261,15 @@ def main(argv: list[str] | None = None) -> int:
                         help="timed cycles per controller (after warm-up)")
     parser.add_argument("--block", type=int, default=500, help="cycles per interleaved block")
     parser.add_argument("--warmup", type=int, default=1000, help="untimed cycles first")
+    parser.add_argument("--warm-cycles", type=int, default=5000,
+                        help="the closed loop's last cycles replayed back to back (0: none)")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     args = parser.parse_args(argv)
-    if args.cycles < 1 or args.block < 1 or args.warmup < 0:
-        parser.error("--cycles and --block must be >= 1, --warmup >= 0")
-    results = run(args.cycles, args.block, args.warmup)
+    if args.cycles < 1 or args.block < 1 or args.warmup < 0 or not (
+            0 <= args.warm_cycles <= args.cycles):
+        parser.error("--cycles and --block must be >= 1, --warmup >= 0, "
+                     "0 <= --warm-cycles <= --cycles")
+    results = run(args.cycles, args.block, args.warmup, args.warm_cycles)
     print_table(results)
     if args.json is not None:
         write_json(args.json, results)

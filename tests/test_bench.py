@@ -242,10 +242,23 @@ def test_sleep_wake_benchmark_runs(tmp_path: Path) -> None:
 
 def test_step_latency_benchmark_runs(tmp_path: Path) -> None:
     results = _run_script("step_latency.py", "--cycles", "100", "--block", "50", "--warmup",
-                          "10", "--json", str(tmp_path / "step.json"))
-    text = json.dumps(results)
-    for name in ("qpwipe", "qpsolvers-proxqp", "init-every-cycle", "impedance"):
-        assert name in text
+                          "10", "--warm-cycles", "50", "--json", str(tmp_path / "step.json"))
+    variants = results["variants"]
+    assert set(variants) == {"qpwipe-proxsuite", "qpwipe-active_set", "qpsolvers-proxqp",
+                             "init-every-cycle", "impedance"}
+    assert results["default"] == next(iter(variants))
+    for stats in variants.values():
+        assert stats["n"] == 100 and stats["warm"]["n"] == 50
+        assert 0.0 < stats["warm"]["p50"] <= stats["warm"]["max"]
+
+
+def test_step_breakdown_benchmark_runs(tmp_path: Path) -> None:
+    results = _run_script("step_breakdown.py", "--cycles", "30", "--json",
+                          str(tmp_path / "breakdown.json"))
+    calls = results["calls"]
+    for name in ("computeAllTerms", "assemble", "solve_packed", "finish", "fused_step",
+                 "Controller.step (active_set)", "Controller.step (proxsuite)"):
+        assert calls[name]["n"] == 30 and 0.0 < calls[name]["p50"] <= calls[name]["p99"]
 
 
 def test_cpu_steal_reads_proc_stat() -> None:

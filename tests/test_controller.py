@@ -10,7 +10,7 @@ import pytest
 
 from qpwipe.backends.pinocchio_sim import PinocchioBackend
 from qpwipe.control.controller import Controller, ControllerConfig
-from qpwipe.control.solver import SolveStatus
+from qpwipe.control.solver import SolverSettings, SolveStatus
 from qpwipe.errors import InvalidStateError, QpwipeValueError, TaskNotFound
 from qpwipe.robot.state import RobotState
 from tests.conftest import random_configuration
@@ -225,7 +225,8 @@ def test_bad_states_raise_naming_the_field_and_change_nothing(robot, field, muta
 
 
 def test_failed_solve_returns_the_safe_rate_limited_torque(robot, monkeypatch) -> None:
-    ctrl = Controller(robot)
+    # proxsuite's solve, failing (tests/test_solver_choice.py fails the fused active-set step)
+    ctrl = Controller(robot, ControllerConfig(solver=SolverSettings(name="proxsuite")))
     state = RobotState.from_values(robot.q_home, np.full(7, 0.3))
     ctrl.tracking.set_reference(robot.tool_pose(robot.q_home).translation)
 

@@ -21,7 +21,7 @@ from qpwipe.backends.mujoco.backend import MujocoBackend
 from qpwipe.behaviours.wiping import Board, WipingBehaviour
 from qpwipe.control import _kernels
 from qpwipe.control.controller import Controller, ControllerConfig
-from qpwipe.control.qp import ActiveSetSolver
+from qpwipe.control.qp import ActiveSetSolver, active_set
 from qpwipe.control.qp.fused_step import FusedStep
 from qpwipe.control.qp.solvers import make_solver
 from qpwipe.control.solver import ProxQPSolver, QPProblem, SolverSettings, SolveStatus
@@ -62,9 +62,10 @@ def runs(request) -> tuple[str, dict[str, RecordedQPs]]:
 
 # ----------------------------------------------------------------- choosing the solver
 def test_the_solver_is_chosen_by_name() -> None:
-    assert SolverSettings().name == "proxsuite"
-    assert isinstance(Controller().solver, ProxQPSolver)
-    assert Controller()._fused is None
+    assert SolverSettings().name == "active_set"
+    assert isinstance(Controller().solver, ActiveSetSolver)
+    proxsuite = Controller(config=ControllerConfig(solver=SolverSettings(name="proxsuite")))
+    assert isinstance(proxsuite.solver, ProxQPSolver) and proxsuite._fused is None
     settings = SolverSettings(name="active_set", max_iter=37, warm_start=False)
     solver = make_solver(settings, 8, 7)
     assert isinstance(solver, ActiveSetSolver)
@@ -72,15 +73,15 @@ def test_the_solver_is_chosen_by_name() -> None:
     ctrl = Controller(config=ControllerConfig(solver=SolverSettings(name="active_set")))
     assert isinstance(ctrl.solver, ActiveSetSolver)
     assert isinstance(ctrl._fused, FusedStep) and ctrl._fused.solver is ctrl.solver
-    with pytest.raises(QpwipeValueError, match=r"'proxsuite', 'active_set'.*'daqp'"):
+    with pytest.raises(QpwipeValueError, match=r"'active_set', 'proxsuite'.*'daqp'"):
         SolverSettings(name="daqp")
 
 
 def test_the_scenario_names_the_solver() -> None:
-    assert scenario_from_dict({}).controller.solver.name == "proxsuite"
+    assert scenario_from_dict({}).controller.solver.name == "active_set"
     assert scenario_from_dict(
-        {"solver": {"name": "active_set"}}).controller.solver.name == "active_set"
-    with pytest.raises(ConfigError, match=r"solver.*name.*'proxsuite', 'active_set'"):
+        {"solver": {"name": "proxsuite"}}).controller.solver.name == "proxsuite"
+    with pytest.raises(ConfigError, match=r"solver.*name.*'active_set', 'proxsuite'"):
         scenario_from_dict({"solver": {"name": "osqp"}})
 
 
@@ -116,7 +117,7 @@ def test_active_set_matches_proxsuite_on_every_cycle_of_the_run(runs) -> None:
             assert to_tight[k] < 1e-2 * run_to_tight, (name, k, to_tight[k], run_to_tight)
     worst = int(np.argmax(to_tight))
     assert to_tight[worst] <= X_TOLERANCE, (name, worst, to_tight[worst])
-    assert 0.0 < to_tight[worst] and np.median(to_run) > 0.0  # something was compared
+    assert to_tight[worst] > 0.0 and np.median(to_run) > 0.0  # something was compared
 
 
 def test_whole_runs_command_the_same_torques(runs) -> None:
@@ -224,3 +225,19 @@ def test_an_added_task_takes_the_unfused_path(robot) -> None:
         torques.append(np.array([ctrl.step(state).copy() for state in states]))
         assert ctrl.diagnostics.build_time_us > 0.0  # the assembly ran apart from the solve
     np.testing.assert_allclose(torques[1], torques[0], atol=TORQUE_TOLERANCE_NM)
+
+
+def test_a_failed_fused_step_returns_the_safe_rate_limited_torque(robot) -> None:
+    """A solve that fails inside the fused step (its iteration limit set to 0 in the
+    workspace, so the first violated constraint ends it) takes the controller's failure
+    path: no torque of the QP, the safe hold (gravity and damping within the rate limit)."""
+    ctrl = Controller(robot)
+    assert ctrl._fused is not None and isinstance(ctrl.solver, ActiveSetSolver)
+    state = RobotState.from_values(robot.q_home, np.full(7, 0.3))
+    ctrl.tracking.set_reference(robot.tool_pose(robot.q_home).translation)
+    ctrl.solver.workspace[active_set.MAX_ITER_SLOT] = 0.0
+    tau = ctrl.step(state)
+    assert ctrl.diagnostics.status is SolveStatus.MAX_ITERATIONS
+    assert ctrl.command.safe and ctrl.diagnostics.failures == 1
+    # damping wants -5 * 0.3 = -1.5 N m above gravity; the rate limit allows 0.95 N m
+    np.testing.assert_allclose(tau - robot.gravity(robot.q_home), -0.95, atol=1e-12)

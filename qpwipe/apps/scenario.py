@@ -5,7 +5,7 @@ Sections and the dataclass each one fills:
 =================  ====================================================================
 ``[task]``         :class:`qpwipe.behaviours.wiping.WipingConfig` (path, speeds, thresholds, force)
 ``[controller]``   :class:`qpwipe.control.controller.ControllerConfig` (gains, weights, margins)
-``[solver]``       :class:`qpwipe.control.solver.SolverSettings` (proxsuite settings)
+``[solver]``       :class:`qpwipe.control.solver.SolverSettings` (``name``: active_set or proxsuite)
 ``[impedance]``    :class:`qpwipe.baselines.impedance.ImpedanceConfig` (the baseline's gains)
 ``[scene]``        :class:`qpwipe.backends.mujoco.config.SceneConfig` (board, contact, damping,
 substeps)

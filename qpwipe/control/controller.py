@@ -82,7 +82,7 @@ class ControllerConfig:
             torque_margin [-], rate_margin [-]: margins of the hard limits.
         state_limit_tolerance_rad [rad]: how far beyond a position limit a state may be
             before ``step`` rejects it.
-        solver: which solver (``name``: ``"proxsuite"`` or ``"active_set"``) and its settings.
+        solver: which solver (``name``: ``"active_set"`` or ``"proxsuite"``) and its settings.
     """
 
     dt: float = 1e-3

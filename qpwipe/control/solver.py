@@ -124,10 +124,12 @@ class QPProblem:
         )
 
 
-SOLVER_NAMES = ("proxsuite", "active_set")
-"""The controller's solvers by :attr:`SolverSettings.name`: proxsuite's dense solver
-(:class:`ProxQPSolver`) and the compiled dual active-set solver
-(:class:`qpwipe.control.qp.ActiveSetSolver`, whose solve runs fused with the assembly)."""
+SOLVER_NAMES = ("active_set", "proxsuite")
+"""The controller's solvers by :attr:`SolverSettings.name`: the compiled dual active-set
+solver (:class:`qpwipe.control.qp.ActiveSetSolver`, whose solve runs fused with the assembly
+and the torque; the default: the whole step 2.5x faster at p50, README "Solvers") and
+proxsuite's dense solver (:class:`ProxQPSolver`, the design's solver, cross-checked against
+it in the tests)."""
 
 
 @dataclass(slots=True)
@@ -135,9 +137,10 @@ class SolverSettings:
     """Which solver the controller uses, and its settings for the per-cycle solve.
 
     Attributes:
-        name: ``"proxsuite"`` or ``"active_set"`` (:data:`SOLVER_NAMES`); the active-set
+        name: ``"active_set"`` or ``"proxsuite"`` (:data:`SOLVER_NAMES`); the active-set
             solver reads ``max_iter`` and ``warm_start`` only (its tolerances are those of
-            :class:`qpwipe.control.qp.ActiveSetSettings`).
+            :class:`qpwipe.control.qp.ActiveSetSettings`; its solution is exact to
+            rounding), the rest are proxsuite's.
         eps_abs: Absolute tolerance on the primal and dual residuals.
         eps_rel: Relative tolerance.
         max_iter: Iteration limit.
@@ -147,7 +150,7 @@ class SolverSettings:
             TSID's proxsuite wrapper does; for comparison only.
     """
 
-    name: str = "proxsuite"
+    name: str = "active_set"
     eps_abs: float = 1e-8
     eps_rel: float = 0.0
     max_iter: int = 200

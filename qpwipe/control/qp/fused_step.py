@@ -21,6 +21,7 @@ reference to each, so the addresses stay valid as long as the table is used thro
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import time
 from pathlib import Path
@@ -28,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import carray, farray, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
@@ -58,25 +60,21 @@ _PINOCCHIO_SHAPES = ((M_UPPER, (N, N)), (NLE, (N,)), (GRAVITY, (N,)), (J_WORLD, 
 
 
 @intrinsic
-def _float64_pointer(typingctx: Any, address: Any) -> Any:  # pragma: no cover - compiled
-    """An int64 address as a ``float64*`` (numba has no public conversion)."""
-    signature = types.CPointer(types.float64)(types.int64)
+def _pointer(typingctx, address):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """An int64 address as numba's ``void*`` (for :func:`numba.carray`; numba has no public
+    conversion)."""
+    if not isinstance(address, types.Integer):
+        return None
 
-    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        return builder.inttoptr(args[0], context.get_value_type(sig.return_type))
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
 
-    return signature, codegen
+    return types.voidptr(address), codegen
 
 
-@intrinsic
-def _bool_pointer(typingctx: Any, address: Any) -> Any:  # pragma: no cover - compiled
-    """An int64 address as a ``bool*`` (numba's booleans are one byte in arrays)."""
-    signature = types.CPointer(types.boolean)(types.int64)
-
-    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        return builder.inttoptr(args[0], context.get_value_type(sig.return_type))
-
-    return signature, codegen
+_address: Any = _pointer
+""":func:`_pointer` as the type checker may call it (numba's intrinsic takes its typing context
+itself)."""
 
 
 @compiled(I(R1, R1, R1, IR1))
@@ -87,22 +85,23 @@ def fused_step(q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
     (:data:`qpwipe.control.qp.active_set.SOLVED`, ...)."""
     if q.shape[0] != N or dq.shape[0] != N or f_ext.shape[0] != 6 or table.shape[0] != TABLE_SIZE:
         raise ValueError("fused_step needs q, dq (7,), f_ext (6,) and the address table")
-    M_upper = farray(_float64_pointer(table[M_UPPER]), (N, N))
-    nle = carray(_float64_pointer(table[NLE]), (N,))
-    grav = carray(_float64_pointer(table[GRAVITY]), (N,))
-    J_world = farray(_float64_pointer(table[J_WORLD]), (6, N))
-    oR_joint = farray(_float64_pointer(table[OR_JOINT]), (3, 3))
-    op_joint = carray(_float64_pointer(table[OP_JOINT]), (3,))
-    v_joint = carray(_float64_pointer(table[V_JOINT]), (6,))
-    a_joint = carray(_float64_pointer(table[A_JOINT]), (6,))
-    terms = carray(_float64_pointer(table[TERMS_SLOT]), (_TERMS_SIZE,))
-    params = carray(_float64_pointer(table[PARAMS_SLOT]), (_PARAMS_SIZE,))
-    problem = carray(_float64_pointer(table[PROBLEM_SLOT]), (_PROBLEM_SIZE,))
-    work = carray(_float64_pointer(table[WORK_SLOT]), (_WORK_SIZE,))
-    x = carray(_float64_pointer(table[X_SLOT]), (NX,))
-    workspace = carray(_float64_pointer(table[WORKSPACE_SLOT]), (table[WORKSPACE_SIZE_SLOT],))
-    command = carray(_float64_pointer(table[COMMAND_SLOT]), (_COMMAND_SIZE,))
-    active = carray(_bool_pointer(table[ACTIVE_SLOT]), (4, N))
+    f8 = np.float64
+    M_upper = farray(_address(table[M_UPPER]), (N, N), f8)
+    nle = carray(_address(table[NLE]), (N,), f8)
+    grav = carray(_address(table[GRAVITY]), (N,), f8)
+    J_world = farray(_address(table[J_WORLD]), (6, N), f8)
+    oR_joint = farray(_address(table[OR_JOINT]), (3, 3), f8)
+    op_joint = carray(_address(table[OP_JOINT]), (3,), f8)
+    v_joint = carray(_address(table[V_JOINT]), (6,), f8)
+    a_joint = carray(_address(table[A_JOINT]), (6,), f8)
+    terms = carray(_address(table[TERMS_SLOT]), (_TERMS_SIZE,), f8)
+    params = carray(_address(table[PARAMS_SLOT]), (_PARAMS_SIZE,), f8)
+    problem = carray(_address(table[PROBLEM_SLOT]), (_PROBLEM_SIZE,), f8)
+    work = carray(_address(table[WORK_SLOT]), (_WORK_SIZE,), f8)
+    x = carray(_address(table[X_SLOT]), (NX,), f8)
+    workspace = carray(_address(table[WORKSPACE_SLOT]), (table[WORKSPACE_SIZE_SLOT],), f8)
+    command = carray(_address(table[COMMAND_SLOT]), (_COMMAND_SIZE,), f8)
+    active = carray(_address(table[ACTIVE_SLOT]), (4, N), np.bool_)
     _kernels.assemble(q, dq, f_ext, M_upper, nle, grav, J_world, oR_joint, op_joint, v_joint,
                       a_joint, terms, params, problem, work)
     status = active_set.solve_packed(problem, x, workspace)
@@ -220,10 +219,8 @@ def _refresh_stale_cache() -> None:
     if any(stats.cache_hits.values()) and not fresh:
         fused_step.recompile()
     if not fresh:
-        try:
+        with contextlib.suppress(OSError):  # read-only: recompiled at each import, still right
             stamp_file.write_text(stamp)
-        except OSError:  # a read-only install: recompiled at every import, still correct
-            pass
 
 
 _refresh_stale_cache()
