@@ -99,7 +99,7 @@ def recorded_problems(run: str, folder: Path | None) -> RecordedQPs:
     path = folder / f"{run}.npz" if folder is not None else None
     if path is not None and path.exists():
         return RecordedQPs.load(path)
-    scenario = Scenario()
+    scenario = Scenario().replace("solver", name="proxsuite")  # proxsuite's solutions recorded
     for section, values in RUNS[run].items():
         scenario = scenario.replace(section, **values)
     recorded = record_wipe_qps(scenario)
@@ -255,7 +255,8 @@ def step_comparison(cycles: int, block: int, warmup: int = 1000) -> dict[str, An
     laps = max(1, int(np.ceil(((cycles + warmup) * 1e-3 + 1.0) / 5.0)))
     reference = PathTrajectory(circle, TrapezoidalProfile(0.0, circle.length * laps,
                                                           laps * 5.0), t_start=0.2)
-    variants = {"proxsuite": None, "active-set": ActiveSetSolver(N_VARIABLES, N_DDQ)}
+    variants = {"proxsuite": ProxQPSolver(N_VARIABLES, N_DDQ),
+                "active-set": ActiveSetSolver(N_VARIABLES, N_DDQ)}
     controllers = {}
     plants = {}
     for name, solver in variants.items():

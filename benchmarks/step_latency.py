@@ -24,7 +24,8 @@ Usage::
     python benchmarks/step_latency.py [--cycles 20000] [--block 500] [--warm-cycles 5000]
                                       [--json PATH]
 
-Each controller's steps are timed in the closed loop (its plant's forward dynamics between
+Each controller's steps are timed (wall clock, and the thread's CPU time, which leaves out
+the time the host took the CPU away) in the closed loop (its plant's forward dynamics between
 two steps, as in a real loop: the step starts with cold caches) and, with ``--warm-cycles``,
 back to back: the closed loop's last states and references replayed one step after another
 without the plant, interleaved by blocks as well (``warm`` in the JSON).
@@ -89,6 +90,7 @@ class Variant:
     command_source: object
     times_ns: list[int] = field(default_factory=list)
     warm_ns: list[int] = field(default_factory=list)
+    cpu_ns: list[int] = field(default_factory=list)
     replay: list[tuple[RobotState, np.ndarray, np.ndarray, np.ndarray]] = field(
         default_factory=list)
     breakdown: list[tuple[float, float, float, float]] = field(default_factory=list)
@@ -176,11 +178,14 @@ def run(cycles: int, block: int, warmup: int, warm_cycles: int = 0) -> dict[str,
                 for k in range(n):
                     reference.sample_into(state.t, p, v, a)
                     var.set_reference(p, v, a)
+                    c0 = time.thread_time_ns()
                     t0 = time.perf_counter_ns()
                     var.step(state)
                     t1 = time.perf_counter_ns()
+                    c1 = time.thread_time_ns()
                     if done + k >= warmup:
                         var.times_ns.append(t1 - t0)
+                        var.cpu_ns.append(c1 - c0)
                         if done + k >= warmup + cycles - warm_cycles:
                             var.replay.append((state.copy(), p.copy(), v.copy(), a.copy()))
                         if diag is not None:
@@ -213,6 +218,8 @@ def run(cycles: int, block: int, warmup: int, warm_cycles: int = 0) -> dict[str,
         stats["ratio_p99_to_default"] = times["p99"] / base["p99"]
         if var.warm_ns:
             stats["warm"] = percentiles_us(var.warm_ns)
+        stats["cpu"] = percentiles_us(var.cpu_ns)
+        stats["steps_over_1ms"] = int(np.sum(np.asarray(var.times_ns) > 1_000_000))
         ctrl = var.command_source
         diag = getattr(ctrl, "diagnostics", None)
         if diag is not None:
@@ -246,6 +253,12 @@ def print_table(results: dict[str, object]) -> None:
         print(f"{name:18s} {s['p50']:8.1f} {s['p90']:8.1f} {s['p99']:8.1f} {s['p99.9']:8.1f} "
               f"{s['max']:9.1f} {s['ratio_p50_to_default']:7.2f} "
               f"{s['ratio_p99_to_default']:7.2f} {warm['p50']:9.1f} {warm['p99']:9.1f}")
+    print("the thread's CPU time per step (time descheduled left out; the timer's resolution "
+          "and its own cost included), and the steps over 1 ms of wall time:")
+    for name, s in variants.items():
+        c = s["cpu"]
+        print(f"{name:18s} cpu p50 {c['p50']:7.1f}  p99 {c['p99']:7.1f}  p99.9 {c['p99.9']:7.1f}"
+              f"  max {c['max']:8.1f}   over 1 ms: {s['steps_over_1ms']}")
     for name, s in variants.items():
         b = s.get("breakdown_p50_us")
         if b and name.startswith("qpwipe-"):

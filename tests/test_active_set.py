@@ -41,7 +41,7 @@ in about 5900 cycles; the fast lap drives torque rows active on ~80 of them."""
 
 @pytest.fixture(scope="session", params=["default", "friction-1.0"])
 def recorded(request) -> RecordedQPs:
-    data: dict = {"task": SHORT_TASK}
+    data: dict = {"task": SHORT_TASK, "solver": {"name": "proxsuite"}}  # proxsuite's solutions
     if request.param == "friction-1.0":
         data["scene"] = {"board_friction": 1.0}
     return record_wipe_qps(scenario_from_dict(data))
