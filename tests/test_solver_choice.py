@@ -241,3 +241,25 @@ def test_a_failed_fused_step_returns_the_safe_rate_limited_torque(robot) -> None
     assert ctrl.command.safe and ctrl.diagnostics.failures == 1
     # damping wants -5 * 0.3 = -1.5 N m above gravity; the rate limit allows 0.95 N m
     np.testing.assert_allclose(tau - robot.gravity(robot.q_home), -0.95, atol=1e-12)
+
+
+def test_a_cache_built_from_other_sources_is_recompiled() -> None:
+    """numba checks a cached function against its own file only; fused_step carries compiled
+    copies of the assembly, the solver and finish, so a stamp of their sources beside the
+    cache decides: a stamp that does not match recompiles it and writes the right one."""
+    from pathlib import Path
+
+    from qpwipe.control.qp import fused_step as module
+
+    stamp_file = Path(module.fused_step.stats.cache_path) / "fused_step.sources.sha256"
+    assert stamp_file.read_text() == module._dependencies_stamp()
+    stamp_file.write_text("sources of another version")
+    overload = module.fused_step.overloads[next(iter(module.fused_step.overloads))]
+    module._refresh_stale_cache()
+    assert module.fused_step.overloads[next(iter(module.fused_step.overloads))] is not overload
+    assert stamp_file.read_text() == module._dependencies_stamp()
+    ctrl = Controller()  # and the recompiled step runs
+    q = ctrl.robot.q_home
+    ctrl.tracking.set_reference(ctrl.robot.tool_pose(q).translation + 0.002)
+    ctrl.step(RobotState.from_values(q))
+    assert ctrl.diagnostics.status is SolveStatus.SOLVED
