@@ -56,7 +56,7 @@ from qpwipe.apps.machine import machine_info
 from qpwipe.apps.scenario import Scenario
 from qpwipe.control.qp import active_set
 from qpwipe.control.qp.active_set_solver import ActiveSetSolver, make_workspace
-from qpwipe.control.solver import ProxQPSolver, QPProblem
+from qpwipe.control.solver import ProxQPSolver, QPProblem, QPSolver
 
 RUNS: dict[str, dict[str, dict[str, Any]]] = {
     "default": {},
@@ -255,8 +255,8 @@ def step_comparison(cycles: int, block: int, warmup: int = 1000) -> dict[str, An
     laps = max(1, int(np.ceil(((cycles + warmup) * 1e-3 + 1.0) / 5.0)))
     reference = PathTrajectory(circle, TrapezoidalProfile(0.0, circle.length * laps,
                                                           laps * 5.0), t_start=0.2)
-    variants = {"proxsuite": ProxQPSolver(N_VARIABLES, N_DDQ),
-                "active-set": ActiveSetSolver(N_VARIABLES, N_DDQ)}
+    variants: dict[str, QPSolver] = {"proxsuite": ProxQPSolver(N_VARIABLES, N_DDQ),
+                                     "active-set": ActiveSetSolver(N_VARIABLES, N_DDQ)}
     controllers = {}
     plants = {}
     for name, solver in variants.items():

@@ -116,6 +116,7 @@ def box_problem(n: int, n_in: int) -> QPProblem:
 
 
 # ----------------------------------------------------------------- the controller's QPs
+@pytest.mark.slow
 def test_recordings_cover_the_task(recorded: RecordedQPs) -> None:
     assert set(np.unique(recorded.phase)) >= {0, 1, 2, 3, 4}  # approach ... return
     Cx = np.einsum("kij,kj->ki", recorded.C, recorded.x)
@@ -124,6 +125,7 @@ def test_recordings_cover_the_task(recorded: RecordedQPs) -> None:
     assert (recorded.lb[:, -1] == recorded.ub[:, -1]).sum() >= 1000  # f_n = 0 off the board
 
 
+@pytest.mark.slow
 def test_matches_proxsuite_on_every_recorded_cycle(recorded: RecordedQPs) -> None:
     """Warm-started through the cycles as the controller would call it, against proxsuite
     at eps_abs = 1e-13 (cold) on each cycle; and the KKT conditions from the data."""
@@ -141,6 +143,7 @@ def test_matches_proxsuite_on_every_recorded_cycle(recorded: RecordedQPs) -> Non
     assert worst > 0.0  # two different solvers: the comparison compared something
 
 
+@pytest.mark.slow
 def test_never_worse_than_the_controllers_proxsuite(recorded: RecordedQPs) -> None:
     """Against the solution proxsuite returned in the run (warm-started, eps_abs 1e-8): as
     feasible, and a cost as low to its tolerance; where the two differ, proxsuite's point is
@@ -315,6 +318,7 @@ def test_iteration_limit() -> None:
     assert solver.result.iterations == 1
 
 
+@pytest.mark.slow
 def test_warm_start_from_a_wrong_active_set(recorded: RecordedQPs) -> None:
     """Every recorded problem from a deliberately wrong start (every box upper side, or every
     row's lower side then the force's box) reaches the cold solution."""
@@ -367,6 +371,7 @@ def _solve_into_in_a_kernel(H, g, C, l, u, lb, ub, x, workspace):  # noqa: E741
     return active_set.solve_into(H, g, C, l, u, lb, ub, x, workspace)
 
 
+@pytest.mark.slow
 def test_callable_from_compiled_code(recorded: RecordedQPs) -> None:
     problem = QPProblem(8, 7)
     python = ActiveSetSolver(8, 7)

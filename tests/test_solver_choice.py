@@ -91,6 +91,7 @@ def test_fused_step_refuses_a_solver_of_another_size() -> None:
 
 
 # ----------------------------------------------------------------- the two solvers agree
+@pytest.mark.slow
 def test_active_set_matches_proxsuite_on_every_cycle_of_the_run(runs) -> None:
     """On each QP of the proxsuite run, the active-set solver and proxsuite at TIGHT_EPS_ABS,
     each warm-started through the cycles as the controller calls it, agree to 1e-6; where
@@ -120,6 +121,7 @@ def test_active_set_matches_proxsuite_on_every_cycle_of_the_run(runs) -> None:
     assert to_tight[worst] > 0.0 and np.median(to_run) > 0.0  # something was compared
 
 
+@pytest.mark.slow
 def test_whole_runs_command_the_same_torques(runs) -> None:
     """The task run closed loop with the active-set solver (through the fused step) and with
     proxsuite at TIGHT_EPS_ABS: the same cycles and phases, the torques within 1e-6 N m on
@@ -157,6 +159,7 @@ def parts_one_by_one(ctrl: Controller, state: RobotState) -> SolveStatus:
     return result.status
 
 
+@pytest.mark.slow
 def test_the_fused_step_is_its_parts_applied_one_by_one() -> None:
     """On every cycle of a short wiping run (MuJoCo) driven by the fused controller, a second
     controller given the same parameters, filter state and warm start applies the parts one
@@ -230,7 +233,7 @@ def test_an_added_task_takes_the_unfused_path(robot) -> None:
 def test_a_failed_fused_step_returns_the_safe_rate_limited_torque(robot) -> None:
     """A solve that fails inside the fused step (its iteration limit set to 0 in the
     workspace, so the first violated constraint ends it) takes the controller's failure
-    path: no torque of the QP, the safe hold (gravity and damping within the rate limit)."""
+    path: no torque of the QP, the safe hold (braking within the rate limit)."""
     ctrl = Controller(robot)
     assert ctrl._fused is not None and isinstance(ctrl.solver, ActiveSetSolver)
     state = RobotState.from_values(robot.q_home, np.full(7, 0.3))
@@ -239,10 +242,19 @@ def test_a_failed_fused_step_returns_the_safe_rate_limited_torque(robot) -> None
     tau = ctrl.step(state)
     assert ctrl.diagnostics.status is SolveStatus.MAX_ITERATIONS
     assert ctrl.command.safe and ctrl.diagnostics.failures == 1
-    # damping wants -5 * 0.3 = -1.5 N m above gravity; the rate limit allows 0.95 N m
-    np.testing.assert_allclose(tau - robot.gravity(robot.q_home), -0.95, atol=1e-12)
+    # the braking hold from rest's command (as tests/test_controller.py's failing proxsuite):
+    # M ddq + C dq - d dq with ddq = -dq / brake_time above gravity, within the rate limit
+    cfg, dq, g = ctrl.config, state.dq, robot.gravity(robot.q_home)
+    data = robot.model.createData()
+    M = pin.crba(robot.model, data, robot.q_home)
+    M = np.triu(M) + np.triu(M, 1).T
+    coriolis = pin.rnea(robot.model, data, robot.q_home, dq, np.zeros(7)) - g
+    damping = np.minimum(cfg.safe_damping, 0.2 * np.diag(M) / cfg.dt)
+    wanted = M @ (-dq / cfg.safe_brake_time_s) + coriolis - damping * dq
+    np.testing.assert_allclose(tau - g, np.clip(wanted, -0.95, 0.95), atol=1e-12)
 
 
+@pytest.mark.slow
 def test_a_cache_built_from_other_sources_is_recompiled() -> None:
     """numba checks a cached function against its own file only; fused_step carries compiled
     copies of the assembly, the solver and finish, so a stamp of their sources beside the
