@@ -275,3 +275,17 @@ def test_a_cache_built_from_other_sources_is_recompiled() -> None:
     ctrl.tracking.set_reference(ctrl.robot.tool_pose(q).translation + 0.002)
     ctrl.step(RobotState.from_values(q))
     assert ctrl.diagnostics.status is SolveStatus.SOLVED
+
+
+def test_recorded_qps_round_trip_and_refuse_a_file_without_torques(tmp_path) -> None:
+    recorded = record_wipe_qps(scenario_from_dict({"task": SHORT_TASK}), max_cycles=50)
+    path = tmp_path / "run.npz"
+    recorded.save(path)
+    again = RecordedQPs.load(path)
+    np.testing.assert_array_equal(again.tau, recorded.tau)
+    np.testing.assert_array_equal(again.buffers(), recorded.buffers())
+    assert np.abs(recorded.tau).max() > 1.0  # the commanded torques, gravity included
+    with np.load(path) as data:
+        np.savez(tmp_path / "old.npz", **{k: data[k] for k in data if k != "tau"})
+    with pytest.raises(QpwipeValueError, match="has no tau"):
+        RecordedQPs.load(tmp_path / "old.npz")

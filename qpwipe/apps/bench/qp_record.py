@@ -91,8 +91,16 @@ class RecordedQPs:
 
     @classmethod
     def load(cls, path: str | Path) -> RecordedQPs:
-        """Read a file written by :meth:`save`."""
+        """Read a file written by :meth:`save`.
+
+        Raises:
+            QpwipeValueError: an array is missing (a file of another version).
+        """
         with np.load(path) as data:
+            missing = [name for name in cls.__slots__ if name not in data]
+            if missing:
+                raise QpwipeValueError(f"{path} has no {', '.join(missing)} (saved by another "
+                                       "version of RecordedQPs): record the run again")
             return cls(**{name: np.array(data[name]) for name in cls.__slots__})
 
 
