@@ -274,6 +274,17 @@ def test_step_breakdown_benchmark_runs(tmp_path: Path) -> None:
         assert calls[name]["n"] == 30 and 0.0 < calls[name]["p50"] <= calls[name]["p99"]
 
 
+@pytest.mark.slow
+def test_solver_agreement_benchmark_runs(tmp_path: Path) -> None:
+    results = _run_script("solver_agreement.py", "--runs", "default", "--max-cycles", "300",
+                          "--json", str(tmp_path / "agreement.json"))
+    run = results["default"]
+    assert run["per_qp"]["cycles"] > 250
+    assert 0.0 < run["per_qp"]["active_set_vs_proxsuite_1e-13_max"] < 1e-6
+    for row in run["whole_run"].values():
+        assert row["cycles"] > 250 and row["torque_max_nm"] < 1e-3
+
+
 def test_cpu_steal_reads_proc_stat() -> None:
     from qpwipe.apps.machine import cpu_steal_ms
 

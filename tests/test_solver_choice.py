@@ -93,16 +93,17 @@ def test_fused_step_refuses_a_solver_of_another_size() -> None:
 # ----------------------------------------------------------------- the two solvers agree
 @pytest.mark.slow
 def test_active_set_matches_proxsuite_on_every_cycle_of_the_run(runs) -> None:
-    """On each QP of the proxsuite run, the active-set solver and proxsuite at TIGHT_EPS_ABS,
-    each warm-started through the cycles as the controller calls it, agree to 1e-6; where
-    the run's own proxsuite (eps_abs 1e-8) differs from the active-set point by more than
-    that, the active-set point is the exact one (tight proxsuite's)."""
+    """On each QP of the proxsuite run, the active-set solver (warm-started through the
+    cycles as the controller calls it) and proxsuite at eps_abs 1e-13 (cold, on each QP)
+    agree to 1e-6; where the run's own proxsuite (eps_abs 1e-8) differs from the active-set
+    point by more than that, the active-set point is the exact one (tight proxsuite's)."""
     name, recorded = runs
     run = recorded["proxsuite"]
     assert run.count > 20_000
     assert np.all(run.status == list(SolveStatus).index(SolveStatus.SOLVED))
     active_set = ActiveSetSolver(8, 7)
-    tight = ProxQPSolver(8, 7, SolverSettings(eps_abs=TIGHT_EPS_ABS, max_iter=1000))
+    tight = ProxQPSolver(8, 7, SolverSettings(name="proxsuite", eps_abs=1e-13, max_iter=10_000,
+                                              warm_start=False, reinitialise=True))
     problem = QPProblem(8, 7)
     to_tight = np.zeros(run.count)
     to_run = np.zeros(run.count)
