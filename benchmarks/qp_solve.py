@@ -262,7 +262,7 @@ def step_comparison(cycles: int, block: int, warmup: int = 1000) -> dict[str, An
     for name, solver in variants.items():
         ctrl = Controller(robot, solver=solver)
         ctrl.enter_contact(np.eye(3), step_latency.FORCE_N)
-        ctrl.tracking.R_ref[:] = rotation
+        ctrl.tracking.reference.rotation[:] = rotation
         plant = PinocchioBackend(robot, environment=step_latency.board_wrench, substeps=4)
         plant.reset(q0)
         controllers[name] = ctrl
@@ -283,9 +283,9 @@ def step_comparison(cycles: int, block: int, warmup: int = 1000) -> dict[str, An
                 ctrl, plant, state = controllers[name], plants[name], states[name]
                 for k in range(count):
                     reference.sample_into(state.t, p, v, a)
-                    np.copyto(ctrl.tracking.p_ref, p)
-                    np.copyto(ctrl.tracking.v_ref, v)
-                    np.copyto(ctrl.tracking.a_ref, a)
+                    np.copyto(ctrl.tracking.reference.position, p)
+                    np.copyto(ctrl.tracking.reference.velocity, v)
+                    np.copyto(ctrl.tracking.reference.acceleration, a)
                     t0 = time.perf_counter_ns()
                     ctrl.step(state)
                     t1 = time.perf_counter_ns()

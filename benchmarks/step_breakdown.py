@@ -6,10 +6,10 @@ references are kept, then replayed. On each replayed state, in order and each ti
 
 * ``check``: the state check (``Controller.check_state``);
 * ``computeAllTerms``: Pinocchio's call;
-* ``assemble``: the compiled assembly (15 array arguments);
+* ``assemble``: the compiled assembly (7 array arguments);
 * ``solve (ActiveSetSolver.solve)``: the active-set solve from Python, warm-started;
 * ``solve_packed``: the same solve's compiled entry point called directly (3 arrays);
-* ``finish``: the torque after the solve (7 arrays);
+* ``finish``: the torque after the solve (6 arrays);
 * ``proxsuite solve``: :class:`~qpwipe.control.solver.ProxQPSolver` on the same QP;
 * ``fused_step``: assembly, solve and finish in one compiled call (4 arrays);
 * ``FusedStep.step``: that call with the status and timing around it (what the step calls);
@@ -45,7 +45,7 @@ from numba import njit
 from qpwipe.apps.files import write_json
 from qpwipe.apps.machine import machine_info
 from qpwipe.backends.pinocchio_sim import PinocchioBackend
-from qpwipe.control import _kernels
+from qpwipe.control.assembly import assemble, finish
 from qpwipe.control.controller import Controller, ControllerConfig
 from qpwipe.control.qp import ActiveSetSolver, active_set
 from qpwipe.control.qp.fused_step import FusedStep, fused_step
@@ -77,7 +77,7 @@ def record(robot: RobotModel, cycles: int) -> list[tuple[RobotState, np.ndarray,
     reference = PathTrajectory(circle, profile, t_start=0.2)
     ctrl = Controller(robot)
     ctrl.enter_contact(np.eye(3), step_latency.FORCE_N)
-    ctrl.tracking.R_ref[:] = rotation
+    ctrl.tracking.reference.rotation[:] = rotation
     plant = PinocchioBackend(robot, environment=step_latency.board_wrench, substeps=4)
     plant.reset(q0)
     state = plant.read()
@@ -85,9 +85,9 @@ def record(robot: RobotModel, cycles: int) -> list[tuple[RobotState, np.ndarray,
     kept = []
     for _ in range(cycles):
         reference.sample_into(state.t, p, v, a)
-        np.copyto(ctrl.tracking.p_ref, p)
-        np.copyto(ctrl.tracking.v_ref, v)
-        np.copyto(ctrl.tracking.a_ref, a)
+        np.copyto(ctrl.tracking.reference.position, p)
+        np.copyto(ctrl.tracking.reference.velocity, v)
+        np.copyto(ctrl.tracking.reference.acceleration, a)
         kept.append((state.copy(), p.copy(), v.copy(), a.copy()))
         ctrl.step(state)
         plant.write(ctrl.command)
@@ -98,7 +98,7 @@ def record(robot: RobotModel, cycles: int) -> list[tuple[RobotState, np.ndarray,
 def make_controller(robot: RobotModel, name: str) -> Controller:
     ctrl = Controller(robot, ControllerConfig(solver=SolverSettings(name=name)))
     ctrl.enter_contact(np.eye(3), step_latency.FORCE_N)
-    ctrl.tracking.R_ref[:] = robot.tool_pose(robot.q_home).rotation
+    ctrl.tracking.reference.rotation[:] = robot.tool_pose(robot.q_home).rotation
     return ctrl
 
 
@@ -113,7 +113,7 @@ def run(cycles: int) -> dict[str, object]:
     proxsuite = ProxQPSolver(8, 7)
     whole = {name: make_controller(robot, name) for name in ("active_set", "proxsuite")}
     terms = parts.terms
-    views = terms.pinocchio_views
+    addresses = terms.pinocchio_addresses
     problem = parts.problem
     x = solver.result.x
     arrays19 = [np.zeros(3) for _ in range(19)]
@@ -127,9 +127,9 @@ def run(cycles: int) -> dict[str, object]:
         times.setdefault(name, []).append(t1 - t0)
 
     def set_reference(ctrl: Controller, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
-        np.copyto(ctrl.tracking.p_ref, p)
-        np.copyto(ctrl.tracking.v_ref, v)
-        np.copyto(ctrl.tracking.a_ref, a)
+        np.copyto(ctrl.tracking.reference.position, p)
+        np.copyto(ctrl.tracking.reference.velocity, v)
+        np.copyto(ctrl.tracking.reference.acceleration, a)
 
     def nothing() -> None:
         return None
@@ -145,12 +145,12 @@ def run(cycles: int) -> dict[str, object]:
             timed("empty compiled call, 19 arrays", _empty19, *arrays19)
             timed("check", parts.check_state, state)
             timed("computeAllTerms", pin.computeAllTerms, terms.model, terms.data, q, dq)
-            timed("assemble", _kernels.assemble, q, dq, f_ext, *views, terms.buffer,
-                  parts._params, problem.buffer, parts._work)
+            timed("assemble", assemble, q, dq, f_ext, addresses, terms.buffer,
+                  parts.parts_buffer, problem.buffer)
             timed("solve (ActiveSetSolver.solve)", solver.solve, problem)
             timed("solve_packed", active_set.solve_packed, problem.buffer, x, solver.workspace)
-            timed("finish", _kernels.finish, x, parts._params, problem.buffer, parts._work,
-                  terms.buffer, parts._command_buffer, parts._active)
+            timed("finish", finish, x, parts.parts_buffer, problem.buffer, terms.buffer,
+                  parts._command_buffer, parts._active)
             timed("proxsuite solve", proxsuite.solve, problem)
             timed("fused_step", fused_step, q, dq, f_ext, fused.table)
             timed("FusedStep.step", fused.step, state)

@@ -12,7 +12,7 @@ solves in contact, as close as TSID's building blocks allow:
   ``position_margin_rad``, velocity limits less ``velocity_margin``, Franka's acceleration
   limits (TSID's viability bound brakes at those, qpwipe's at ``braking_fraction`` of them);
 * ``TaskActuationBounds`` set every cycle to qpwipe's torque window
-  (:class:`qpwipe.control.constraints.TorqueBounds`: the torque box intersected with the
+  (:class:`qpwipe.control.limits.torque.TorqueBounds`: the torque box intersected with the
   1 N m per cycle rate limit around this controller's previous command, with qpwipe's
   margins), a hard constraint;
 * the measured wrench in ``h`` (``Measured6dWrench``, base-frame axes at the tool, TSID's sign:
@@ -109,8 +109,8 @@ class TsidWiping:
         self._accel = np.zeros(6)
 
         posture = tsid.TaskJointPosture("posture", self._wrapper)
-        posture.setKp(np.full(robot.nv, cfg.posture_kp))
-        posture.setKd(np.full(robot.nv, cfg.posture_kd))
+        posture.setKp(np.full(robot.nv, cfg.kp_posture))
+        posture.setKd(np.full(robot.nv, cfg.kd_posture))
         posture_ref = tsid.TrajectorySample(robot.nv)
         posture_ref.value(robot.q_home.copy())
         posture_ref.derivative(np.zeros(robot.nv))

@@ -252,7 +252,8 @@ def test_step_latency_benchmark_runs(tmp_path: Path) -> None:
                           "10", "--warm-cycles", "50", "--json", str(tmp_path / "step.json"))
     variants = results["variants"]
     assert set(variants) - {"tsid"} == {"qpwipe-proxsuite", "qpwipe-active_set",
-                                        "qpsolvers-proxqp", "init-every-cycle", "impedance"}
+                                        "qpsolvers-proxqp", "init-every-cycle", "impedance",
+                                        "qpwipe+compiled-row", "qpwipe+python-row"}
     assert results["default"] == next(iter(variants))
     for stats in variants.values():
         assert stats["n"] == 100 and stats["warm"]["n"] == 50

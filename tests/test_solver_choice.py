@@ -19,7 +19,7 @@ from qpwipe.apps.bench.qp_record import RecordedQPs, record_wipe_qps
 from qpwipe.apps.scenario import scenario_from_dict
 from qpwipe.backends.mujoco.backend import MujocoBackend
 from qpwipe.behaviours.wiping import Board, WipingBehaviour
-from qpwipe.control import _kernels
+from qpwipe.control.assembly import assemble, finish
 from qpwipe.control.controller import Controller, ControllerConfig
 from qpwipe.control.qp import ActiveSetSolver, active_set
 from qpwipe.control.qp.fused_step import FusedStep
@@ -151,12 +151,12 @@ def parts_one_by_one(ctrl: Controller, state: RobotState) -> SolveStatus:
     """The step after Pinocchio as three calls: the assembly, the solver's solve, finish."""
     terms = ctrl.terms
     pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
-    _kernels.assemble(state.q, state.dq, state.f_ext, *terms.pinocchio_views, terms.buffer,
-                      ctrl._params, ctrl.problem.buffer, ctrl._work)
+    assemble(state.q, state.dq, state.f_ext, terms.pinocchio_addresses, terms.buffer,
+             ctrl.parts_buffer, ctrl.problem.buffer)
     result = ctrl.solver.solve(ctrl.problem)
     if result.status is SolveStatus.SOLVED:
-        _kernels.finish(result.x, ctrl._params, ctrl.problem.buffer, ctrl._work, terms.buffer,
-                        ctrl._command_buffer, ctrl._active)
+        finish(result.x, ctrl.parts_buffer, ctrl.problem.buffer, terms.buffer,
+               ctrl._command_buffer, ctrl._active)
     return result.status
 
 
@@ -177,13 +177,12 @@ def test_the_fused_step_is_its_parts_applied_one_by_one() -> None:
     assert isinstance(solver, ActiveSetSolver)
 
     def step(state: RobotState) -> np.ndarray:
-        for buffer in ("_params", "_work"):
-            np.copyto(getattr(parts, buffer), getattr(fused, buffer))
+        np.copyto(parts.parts_buffer, fused.parts_buffer)
         np.copyto(solver.workspace, fused.solver.workspace)  # type: ignore[attr-defined]
         status = parts_one_by_one(parts, state)
         tau = original(state)
         assert status is fused.diagnostics.status is SolveStatus.SOLVED
-        for name in ("_params", "_work", "_command_buffer", "_active"):
+        for name in ("parts_buffer", "_command_buffer", "_active"):
             np.testing.assert_array_equal(getattr(parts, name), getattr(fused, name), name)
         np.testing.assert_array_equal(parts.problem.buffer, fused.problem.buffer)
         np.testing.assert_array_equal(solver.result.x, fused.solver.result.x)
@@ -221,8 +220,8 @@ def test_an_added_task_takes_the_unfused_path(robot) -> None:
     torques = []
     for name in ("proxsuite", "active_set"):
         ctrl = Controller(robot, ControllerConfig(solver=SolverSettings(name=name)))
-        extra = PostureTask(robot.q_home + 0.2, name="second_posture", weight=0.5, kp=10.0,
-                            kd=1.0)
+        extra = PostureTask(robot.q_home + 0.2, name="second_posture", weight=0.5, kp_posture=10.0,
+                            kd_posture=1.0)
         ctrl.add_task(extra)
         pose = robot.tool_pose(q)
         ctrl.tracking.set_reference(pose.translation + 0.003, rotation=pose.rotation)
@@ -255,27 +254,23 @@ def test_a_failed_fused_step_returns_the_safe_rate_limited_torque(robot) -> None
     np.testing.assert_allclose(tau - g, np.clip(wanted, -0.95, 0.95), atol=1e-12)
 
 
-@pytest.mark.slow
-def test_a_cache_built_from_other_sources_is_recompiled() -> None:
-    """numba checks a cached function against its own file only; fused_step carries compiled
-    copies of the assembly, the solver and finish, so a stamp of their sources beside the
-    cache decides: a stamp that does not match recompiles it and writes the right one."""
-    from pathlib import Path
-
+def test_the_fused_step_is_cached_with_what_it_calls() -> None:
+    """fused_step carries compiled copies of the assembly, the solver and finish: its cache
+    key (qpwipe.control._jit) covers them, so a change to any of them compiles it again."""
+    from qpwipe.control import _jit
     from qpwipe.control.qp import fused_step as module
 
-    stamp_file = Path(module.fused_step.stats.cache_path) / "fused_step.sources.sha256"
-    assert stamp_file.read_text() == module._dependencies_stamp()
-    stamp_file.write_text("sources of another version")
-    overload = module.fused_step.overloads[next(iter(module.fused_step.overloads))]
-    module._refresh_stale_cache()
-    assert module.fused_step.overloads[next(iter(module.fused_step.overloads))] is not overload
-    assert stamp_file.read_text() == module._dependencies_stamp()
-    ctrl = Controller()  # and the recompiled step runs
-    q = ctrl.robot.q_home
-    ctrl.tracking.set_reference(ctrl.robot.tool_pose(q).translation + 0.002)
-    ctrl.step(RobotState.from_values(q))
-    assert ctrl.diagnostics.status is SolveStatus.SOLVED
+    def digest_without(name: str) -> str:
+        saved = module.__dict__[name]
+        module.__dict__[name] = None
+        try:
+            return _jit.dependency_digest(module.fused_step.py_func)
+        finally:
+            module.__dict__[name] = saved
+
+    digest = _jit.dependency_digest(module.fused_step.py_func)
+    assert digest_without("active_set") != digest
+    assert digest_without("assembly") != digest
 
 
 def test_recorded_qps_round_trip_and_refuse_a_file_without_torques(tmp_path) -> None:
