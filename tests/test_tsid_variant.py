@@ -168,6 +168,6 @@ def test_step_benchmark_json_carries_the_tsid_ratio(tmp_path: Path) -> None:
     assert results["tsid_skipped"] is None
     assert "tsid" in results["variants"]
     assert results["tsid_ratio"] == pytest.approx(
-        results["variants"]["qpwipe"]["p50"] / results["variants"]["tsid"]["p50"])
+        results["variants"][results["default"]]["p50"] / results["variants"]["tsid"]["p50"])
     assert results["tsid_ratio"] > 0.0
     assert "qpwipe / TSID p50" in done.stdout

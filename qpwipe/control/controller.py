@@ -34,9 +34,12 @@ from qpwipe.control.contact import ContactSwitch
 from qpwipe.control.diagnostics import SCALAR_FIELDS, StepDiagnostics
 from qpwipe.control.friction import FrictionFeedforward
 from qpwipe.control.limits import JointAccelerationBounds, Limit, TorqueBounds
+from qpwipe.control.qp.active_set_solver import ActiveSetSolver
+from qpwipe.control.qp.fused_step import FusedStep
+from qpwipe.control.qp.solvers import make_solver
 from qpwipe.control.reference import PoseReference
 from qpwipe.control.safe_stop import SafeStop
-from qpwipe.control.solver import ProxQPSolver, QPProblem, QPSolver, SolveStatus
+from qpwipe.control.solver import QPProblem, QPSolver, SolveStatus
 from qpwipe.control.tasks import (
     N_DDQ,
     N_VARIABLES,
@@ -69,8 +72,8 @@ class Controller:
         robot: The robot model (a default Panda with the wiping pad when None).
         config: Gains, weights and margins.
         solver: Another QP solver (e.g. :class:`~qpwipe.control.solver.QpsolversSolver`), of
-            8 variables and ``7 + `` the limits' rows; proxsuite's dense solver, built once
-            and warm-started, by default.
+            8 variables and ``7 + `` the limits' rows; by default the one
+            ``config.solver.name`` names, built once and warm-started.
         tasks: Tasks of your own, after the built-in ones (:meth:`add_task`).
         limits: Limits of your own, rows after the torque rows (:meth:`add_limit`).
 
@@ -142,7 +145,7 @@ class Controller:
         self._limit_rows: list[AddedLimit] = []
         self._own_solver = solver is None
         self.solver: QPSolver = (
-            solver if solver is not None else ProxQPSolver(N_VARIABLES, N_DDQ, cfg.solver)
+            solver if solver is not None else make_solver(cfg.solver, N_VARIABLES, N_DDQ)
         )
         self.command = TorqueCommand()
         self._command_buffer = np.zeros(COMMAND.size)
@@ -407,12 +410,20 @@ class Controller:
         pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
         t1 = time.perf_counter_ns()
         problem = self.problem
-        assemble(state.q, state.dq, state.f_ext, terms.pinocchio_addresses, terms.buffer,
-                 self.parts_buffer, problem.buffer)
-        if self._extra_tasks or self._limit_rows:
-            assemble_added(self._extra_tasks, self._limit_rows, terms, problem, state, self._dt)
-        t2 = time.perf_counter_ns()
-        result = self.solver.solve(problem)
+        fused = self._fused
+        if (fused is not None and fused.solver is self.solver and fused.problem is problem
+                and not (self._extra_tasks or self._limit_rows)):
+            result = fused.step(state)  # assemble, solve and, when solved, finish
+            t2 = t1
+        else:
+            fused = None
+            assemble(state.q, state.dq, state.f_ext, terms.pinocchio_addresses, terms.buffer,
+                     self.parts_buffer, problem.buffer)
+            if self._extra_tasks or self._limit_rows:
+                assemble_added(self._extra_tasks, self._limit_rows, terms, problem, state,
+                               self._dt)
+            t2 = time.perf_counter_ns()
+            result = self.solver.solve(problem)
         diag = self.diagnostics
         diag.cycle += 1
         diag.status = result.status
@@ -420,8 +431,9 @@ class Controller:
         diag.solve_time_us = result.solve_time_us
         if result.status is SolveStatus.SOLVED:
             x = result.x
-            finish(x, self.parts_buffer, problem.buffer, terms.buffer, self._command_buffer,
-                   self._active)
+            if fused is None:
+                finish(x, self.parts_buffer, problem.buffer, terms.buffer,
+                       self._command_buffer, self._active)
             self.command.safe = False
             diag.safe_fallback = False
         else:
@@ -467,7 +479,7 @@ class Controller:
         if list(self.problem.layout.offsets) != _PROBLEM_FIELDS:
             raise RuntimeError("the QP's buffer does not have the assembly's layout")
         if self._own_solver and self.solver.n_in != n_in:
-            self.solver = ProxQPSolver(N_VARIABLES, n_in, self.config.solver)
+            self.solver = make_solver(self.config.solver, N_VARIABLES, n_in)
         elif (self.solver.n, self.solver.n_in) != (N_VARIABLES, n_in):
             raise QpwipeValueError(
                 f"the solver was built for n={self.solver.n}, n_in={self.solver.n_in}; the QP "
@@ -481,4 +493,7 @@ class Controller:
                      P.u[row:row + limit.rows])
             self._limit_rows.append((limit, type(limit).rows_function, views))
             row += limit.rows
+        # the active-set solver runs fused with the assembly and the torque (one compiled call)
+        self._fused = (FusedStep(self, self.solver) if isinstance(self.solver, ActiveSetSolver)
+                       else None)
 

@@ -118,11 +118,23 @@ class QPProblem:
         )
 
 
+SOLVER_NAMES = ("active_set", "proxsuite")
+"""The controller's solvers by :attr:`SolverSettings.name`: the compiled dual active-set
+solver (:class:`qpwipe.control.qp.ActiveSetSolver`, whose solve runs fused with the assembly
+and the torque; the default: the whole step 2.5x faster at p50, README "Solvers") and
+proxsuite's dense solver (:class:`ProxQPSolver`, the design's solver, cross-checked against
+it in the tests)."""
+
+
 @dataclass(slots=True)
 class SolverSettings:
-    """proxsuite settings for the per-cycle solve.
+    """Which solver the controller uses, and its settings for the per-cycle solve.
 
     Attributes:
+        name: ``"active_set"`` or ``"proxsuite"`` (:data:`SOLVER_NAMES`); the active-set
+            solver reads ``max_iter`` and ``warm_start`` only (its tolerances are those of
+            :class:`qpwipe.control.qp.ActiveSetSettings`; its solution is exact to
+            rounding), the rest are proxsuite's.
         eps_abs: Absolute tolerance on the primal and dual residuals.
         eps_rel: Relative tolerance.
         max_iter: Iteration limit.
@@ -132,6 +144,7 @@ class SolverSettings:
             TSID's proxsuite wrapper does; for comparison only.
     """
 
+    name: str = "active_set"
     eps_abs: float = 1e-8
     eps_rel: float = 0.0
     max_iter: int = 200
@@ -140,6 +153,11 @@ class SolverSettings:
     reinitialise: bool = False
 
     def __post_init__(self) -> None:
+        if self.name not in SOLVER_NAMES:
+            raise QpwipeValueError(
+                f"solver name must be one of {', '.join(map(repr, SOLVER_NAMES))}, "
+                f"got {self.name!r}"
+            )
         positive_float("eps_abs", self.eps_abs)
         if self.max_iter < 1:
             raise QpwipeValueError(f"max_iter must be >= 1, got {self.max_iter}")
