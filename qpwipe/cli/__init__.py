@@ -54,6 +54,36 @@ def _error(text: str) -> None:
     print(f"qpwipe wipe: error: {text}", file=sys.stderr)
 
 
+def _view_possible(mode: str) -> bool:
+    """True when the ``--view`` mode can open here; else prints what is missing."""
+    from qpwipe.apps.render.live import ViewUnavailable, choose_mode
+
+    try:
+        choose_mode(mode)
+    except ViewUnavailable as exc:
+        _error(f"{exc}; nothing has moved")
+        return False
+    return True
+
+
+def _open_view(args: argparse.Namespace, scenario: Any) -> Any:
+    """The live view ``--view`` asks for, opened before the run; None (after printing why)
+    when it cannot open here."""
+    from qpwipe.apps.render.live import LiveView, ViewUnavailable
+
+    view = LiveView(args.view, port=args.view_port)
+    try:
+        view.open(scenario)
+    except ViewUnavailable as exc:
+        _error(f"{exc}; nothing has moved")
+        return None
+    if view.mode == "web":
+        print(f"live view: {view.url} (127.0.0.1 only; MUJOCO_GL={view.gl_used})")
+    else:
+        print("live view: MuJoCo's passive viewer")
+    return view
+
+
 def _wipe(args: argparse.Namespace) -> int:
     from qpwipe.apps.scenario import Scenario, load_scenario, scenario_to_toml
 
@@ -100,13 +130,18 @@ def _wipe(args: argparse.Namespace) -> int:
     from qpwipe.apps.wipe.metrics import format_summary
     from qpwipe.realtime.report import report_from
 
+    if args.view is not None and not _view_possible(args.view):
+        return EXIT_BAD_INPUT
     out = Path(args.out) if args.out is not None else _default_out()
     prepare_output_folder(out)  # an OutputError here is bad input: nothing has moved
+    view = _open_view(args, scenario) if args.view is not None else None
+    if args.view is not None and view is None:
+        return EXIT_BAD_INPUT
     print(f"qpwipe wipe: robot={scenario.robot.model} controller={scenario.run.controller} "
           f"backend={scenario.run.backend} realtime={args.realtime} -> {out}")
     try:
         result = run_wipe(scenario, out_dir=out, realtime=args.realtime, progress=print,
-                          figures=not args.no_figures)
+                          figures=not args.no_figures, view=view)
     except KeyboardInterrupt:
         print(f"interrupted (SIGINT); what ran is in {out}", file=sys.stderr)
         return EXIT_SIGINT
@@ -125,6 +160,9 @@ def _wipe(args: argparse.Namespace) -> int:
         if stopped.stop_signal is not None:
             return 128 + int(stopped.stop_signal)  # a signal came first; the robot then failed
         return EXIT_NOT_COMPLETED
+    finally:
+        if view is not None:
+            view.close()
     print(format_summary(result.metrics))
     for failure in result.output_errors:
         _error(f"not written: {failure}")
@@ -214,6 +252,14 @@ def main(argv: list[str] | None = None) -> int:
     wipe.add_argument("--rerun", nargs="?", const="", default=None, metavar="FILE",
                       help="write a Rerun recording (default FILE: run.rrd in the output "
                            "folder; needs pip install 'qpwipe[viz]')")
+    wipe.add_argument("--view", nargs="?", const="auto", default=None,
+                      choices=["auto", "window", "web"],
+                      help="watch the run live: MuJoCo's passive viewer where a display "
+                           "exists (window), else frames served on http://127.0.0.1:PORT/ "
+                           "(web; needs headless OpenGL and Pillow, the view extra); fed "
+                           "from its own thread, never inside the 1 kHz cycle")
+    wipe.add_argument("--view-port", type=int, default=8765, metavar="PORT",
+                      help="the web view's port on 127.0.0.1 (default 8765; 0: any free)")
     sub.add_parser("replay", help="render a run folder as a video or a Rerun recording "
                                   "(see qpwipe replay -h)")
     sub.add_parser("stub", help="serve the libfranka protocol on loopback (see qpwipe stub -h)")

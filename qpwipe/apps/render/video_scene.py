@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qpwipe.apps.render.run_record import InkRecord, RunRecord
+from qpwipe.backends.mujoco.config import SceneConfig
 from qpwipe.backends.mujoco.scene import PAD_GEOM, build_spec
 from qpwipe.robot.model import ARM_JOINT_NAMES
 
@@ -58,6 +59,7 @@ class InkDrawer:
         xy = ink.cells_xy
         row = np.round((xy[:, 1] - xy[:, 1].min()) / cell).astype(np.int64)  # row number
         order = np.lexsort((xy[:, 0], row))  # by row, then along x
+        self._order = order
         self._xy = xy[order]
         self._wiped_t = ink.wiped_t[order]
         row = row[order]
@@ -70,6 +72,11 @@ class InkDrawer:
         self._rotation = rotation
         self._mat = np.ascontiguousarray(rotation).reshape(9)
         self.n_cells = len(order)
+
+    def set_wiped_t(self, wiped_t: NDArray[np.float64]) -> None:
+        """Replace the first-wiped times [s] (NaN: still inked), in the order of the
+        :class:`InkRecord`'s cells (the live view's ink as the run goes)."""
+        self._wiped_t = np.asarray(wiped_t, dtype=float)[self._order]
 
     def remaining_fraction(self, t_s: float) -> float:
         """Fraction of the cells still inked at ``t_s`` [s]."""
@@ -150,7 +157,12 @@ def _draw_marker(scene: mujoco.MjvScene, p: NDArray[np.float64]) -> None:
 def scene_model(record: RunRecord, width: int, height: int) -> mujoco.MjModel:
     """The run's scene with a light, a floor and an offscreen buffer of the frame size (no
     skybox: a textured sky costs a software renderer about a fifth of a frame)."""
-    spec = build_spec(record.scenario.scene)
+    return scene_model_for(record.scenario.scene, width, height)
+
+
+def scene_model_for(scene: SceneConfig, width: int, height: int) -> mujoco.MjModel:
+    """:func:`scene_model` of a scene's settings (the live view has no finished run)."""
+    spec = build_spec(scene)
     spec.visual.global_.offwidth = max(width, 64)
     spec.visual.global_.offheight = max(height, 64)
     # No multisampling: on a software renderer (Mesa's llvmpipe) 4x MSAA costs more than the

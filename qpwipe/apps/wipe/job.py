@@ -39,7 +39,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -67,6 +67,9 @@ from qpwipe.realtime.loop import ControlLoop
 from qpwipe.realtime.report import LoopReport, report_from
 from qpwipe.robot.model import RobotModel
 from qpwipe.robot.state import RobotState, TorqueCommand
+
+if TYPE_CHECKING:
+    from qpwipe.apps.render.live import LiveView
 
 
 @dataclass
@@ -137,6 +140,7 @@ def run_wipe(
     figures: bool = True,
     hygiene: RealtimeConfig | None = None,
     log_chunk_cycles: int = 1000,
+    view: LiveView | None = None,
 ) -> WipeResult:
     """Run the wiping task once.
 
@@ -150,6 +154,9 @@ def run_wipe(
         hygiene: Real-time hygiene of the loop (default: the scenario's ``[realtime]``, which
             freezes and disables the GC).
         log_chunk_cycles: Cycles a chunk of ``log.stream`` (with ``out_dir``).
+        view: An opened live view (:class:`~qpwipe.apps.render.live.LiveView`), attached to
+            the run's log before the loop runs and detached after it; it reads the log from
+            its own thread, never from the loop's cycle. The caller closes it.
 
     Returns:
         A :class:`WipeResult`. An exception or Ctrl-C still writes the files of what ran (the
@@ -234,6 +241,8 @@ def run_wipe(
                                extra_header=_code_names())
             stream.on_error = lambda exc: loop.request_stop()
             stream.start()
+        if view is not None:
+            view.attach(log, board.point, board.R, getattr(backend, "ink", None))
         try:
             report = loop.run(max_cycles=capacity - 5, should_stop=should_stop)
             if report.stop_reason.value in ("signal", "request_stop"):
@@ -245,6 +254,8 @@ def run_wipe(
             interrupted = f"{type(exc).__name__}: {exc}"
             raise
         finally:
+            if view is not None:
+                view.detach()
             if stream is not None:
                 stream.close()
                 if stream.error is not None:
