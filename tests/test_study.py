@@ -32,7 +32,7 @@ def test_short_stiffness_study_writes_its_table_and_figures_and_qp_wins(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "study"
     code = main(["stiffness", "--values", "230", "270", "--laps", "1", "--lap-duration", "3",
-                 "--jobs", "2", "--out", str(out)])
+                 "--jobs", "2", "--no-video", "--out", str(out)])
     captured = capsys.readouterr()
     assert code == 0, captured.err
     assert "[3/3]" in captured.err and "impedance K=270" in captured.err
@@ -57,6 +57,7 @@ def test_short_stiffness_study_writes_its_table_and_figures_and_qp_wins(
         assert again["lag_mm"] == pytest.approx(row["lag_mm"])
     for fig in ("top_views.png", "path_errors.png", "spectra.png"):
         assert (out / fig).read_bytes().startswith(PNG)
+    assert not (out / "side_by_side.mp4").exists()  # --no-video
     qp = rows["qp"]
     impedance = [rows["impedance_K230"], rows["impedance_K270"]]
     assert qp["tracking_rms_mm"] < 0.1 * min(r["tracking_rms_mm"] for r in impedance)

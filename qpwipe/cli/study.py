@@ -9,9 +9,10 @@ import math
 import sys
 from pathlib import Path
 
+from qpwipe.apps.progress import progress_enabled
 from qpwipe.apps.study.folder import replot
 from qpwipe.apps.study.run import run_study
-from qpwipe.apps.study.specs import NOMINAL_FRICTION, STUDY_ROBOT
+from qpwipe.apps.study.specs import NOMINAL_FRICTION, STUDY_ROBOT, RunOutcome
 from qpwipe.apps.study.sweeps import SEED_STIFFNESSES, SWEEPS, stiffness_specs, sweep_specs
 from qpwipe.apps.study.tables import format_table
 from qpwipe.robot.description import ROBOT_NAMES
@@ -29,6 +30,17 @@ def _count(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
     return value
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"size must be WIDTHxHEIGHT, got {text!r}") from exc
+    if not all(16 <= v <= 2048 and v % 2 == 0 for v in (width, height)):
+        raise argparse.ArgumentTypeError(f"size must be even numbers in [16, 2048], "
+                                         f"got {text!r}")
+    return width, height
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,22 +68,38 @@ def build_parser() -> argparse.ArgumentParser:
                     metavar="K", help="translational stiffnesses [N/m] (default 230 250 270)")
     st.add_argument("--friction", type=_positive, default=NOMINAL_FRICTION,
                     help="board friction coefficient, > 0 (default 0.5)")
+    st.add_argument("--no-video", action="store_true",
+                    help="no side_by_side.mp4 (the impedance run at the middle K and the QP "
+                         "run, rendered from their traces after the runs)")
+    st.add_argument("--video-speed", type=_positive, default=1.0, metavar="X",
+                    help="simulated seconds per video second (default 1)")
+    st.add_argument("--video-size", type=_size, default=(640, 480), metavar="WxH",
+                    help="size of each of the two panels (default 640x480)")
     common(st)
     sw = sub.add_parser("sweep", help="friction, mass and speed sweeps, QP and impedance")
     sw.add_argument("--what", choices=[*SWEEPS, "all"], default="all")
     common(sw)
     rp = sub.add_parser("replot", help="redraw the figures of a study folder from its traces")
     rp.add_argument("folder")
+    rp.add_argument("--video", action="store_true",
+                    help="also render side_by_side.mp4 again (a stiffness study's folder)")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """``qpwipe study stiffness|sweep|replot ...``; returns 0 when every run produced a result (a
-    faulted run is a result), 1 when a run failed, 130 on Ctrl-C."""
+    faulted run is a result), 1 when a run failed, 3 when only the stiffness study's video
+    failed, 130 on Ctrl-C. Progress bars (with an ETA) go to stderr when it is a terminal, or
+    when ``QPWIPE_PROGRESS=1``."""
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     if args.study == "replot":
-        for path in replot(args.folder):
+        for path in replot(args.folder, progress=progress_enabled()):
             print(path)
+        if args.video:
+            from qpwipe.apps.study.folder import load_outcomes
+
+            return _video(Path(args.folder), load_outcomes(args.folder), 1.0, (640, 480),
+                          progress_enabled())
         return 0
     if args.study == "stiffness":
         specs = stiffness_specs(args.values, args.friction, args.laps, args.lap_duration,
@@ -92,7 +120,29 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     print(format_table(result.rows))
     print(f"table: {(out / 'table.md').resolve()}  ({result.wall_time_s:.1f} s)")
-    return 1 if any(o.status.startswith(("failed", "not run")) for o in result.outcomes) else 0
+    failed = any(o.status.startswith(("failed", "not run")) for o in result.outcomes)
+    video_code = 0
+    if args.study == "stiffness" and not args.no_video:
+        video_code = _video(out, result.outcomes, args.video_speed, args.video_size,
+                            stream is not None and progress_enabled())
+    return 1 if failed else video_code
+
+
+def _video(out: Path, outcomes: list[RunOutcome], speed: float, size: tuple[int, int],
+           progress: bool) -> int:
+    """Render the stiffness study's side-by-side video; 0 when written, 3 when not."""
+    from qpwipe.apps.study.stiffness_video import write_stiffness_video
+
+    report = write_stiffness_video(out, outcomes, speed=speed, panel_size=size,
+                                   progress=progress)
+    if "error" in report:
+        print(f"qpwipe study: side-by-side video not written: {report['error']}",
+              file=sys.stderr)
+        return 3
+    print(f"video: {report['path']} ({' | '.join(report['runs'])}, {report['frames']} frames "
+          f"{report['width']}x{report['height']}, {report['sim_duration_s']:.1f} s simulated, "
+          f"rendered in {report['render_s']:.1f} s, MUJOCO_GL={report['gl']})")
+    return 0
 
 
 

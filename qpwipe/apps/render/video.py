@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from qpwipe.apps.progress import progress_bar, progress_enabled
 from qpwipe.apps.render.gl import (
     GLUnavailable,
     RenderError,
@@ -86,12 +87,6 @@ class VideoReport:
         return data
 
 
-def _progress_bar(total: int, enabled: bool) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="frame", desc="video", disable=not enabled, leave=False)
-
-
 def _encoder(path: Path, width: int, height: int, fps: int) -> Any:
     try:
         import imageio_ffmpeg
@@ -128,7 +123,7 @@ def _render_here(record: RunRecord, out_path: Path, platform: str, fps: int, spe
         os.close(fd)
         tmp = Path(name)
         writer = _encoder(tmp, size[0], size[1], fps)
-        bar = _progress_bar(len(indices), progress)
+        bar = progress_bar(len(indices), progress, "video")
         try:
             for k, i in enumerate(indices.tolist()):
                 writer.send(renderer.render(i, float(times[k]), speed))
@@ -247,7 +242,7 @@ def render_video(
     record = source if isinstance(source, RunRecord) else load_run(source)
     out = Path(out_path)
     view = camera if camera is not None else CameraView()
-    show = sys.stderr.isatty() if progress is None else progress
+    show = progress_enabled(progress)
     size = (int(size[0]), int(size[1]))
     errors: list[str] = []
     for platform in platforms(gl):

@@ -31,6 +31,8 @@ from qpwipe.robot.model import ARM_JOINT_NAMES
 
 _INK_RGBA = np.array([0.12, 0.18, 0.55, 1.0], dtype=np.float32)
 _PATH_RGBA = np.array([0.95, 0.45, 0.05, 1.0], dtype=np.float32)
+_TRAIL_RGBA = np.array([0.05, 0.55, 0.15, 1.0], dtype=np.float32)
+_TRAIL_STEP_M = 0.004
 _MARKER_RGBA = np.array([0.9, 0.05, 0.05, 1.0], dtype=np.float32)
 _BACKGROUND_RGB = (0.78, 0.82, 0.88)
 _INK_HALF_THICKNESS_M = 0.0004
@@ -136,13 +138,31 @@ def _path_segments(p_des: NDArray[np.float64], center: NDArray[np.float64],
     return np.asarray(segments[kept])
 
 
-def _draw_path(scene: mujoco.MjvScene, segments: NDArray[np.float64], width_px: float) -> None:
+def _trail_points(p_act: NDArray[np.float64], center: NDArray[np.float64],
+                 normal: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The actual tool path [m], base frame, thinned to points ``_TRAIL_STEP_M`` apart and
+    lifted ``_PATH_LIFT_M`` above the board when lower: the cycle index of each kept point,
+    and the points."""
+    keep = [0]
+    last = p_act[0]
+    for i in range(1, len(p_act)):
+        if float(np.linalg.norm(p_act[i] - last)) >= _TRAIL_STEP_M:
+            keep.append(i)
+            last = p_act[i]
+    points = p_act[keep]
+    height = (points - center) @ normal
+    points = points + np.outer(np.maximum(height, _PATH_LIFT_M) - height, normal)
+    return np.asarray(keep, dtype=np.int64), np.asarray(points)
+
+
+def _draw_path(scene: mujoco.MjvScene, segments: NDArray[np.float64], width_px: float,
+               rgba: NDArray[np.float32] = _PATH_RGBA) -> None:
     line = int(mujoco.mjtGeom.mjGEOM_LINE)
     for a, b in segments:
         if scene.ngeom >= scene.maxgeom:
             return
         geom = scene.geoms[scene.ngeom]
-        mujoco.mjv_initGeom(geom, line, np.zeros(3), np.zeros(3), _IDENTITY, _PATH_RGBA)
+        mujoco.mjv_initGeom(geom, line, np.zeros(3), np.zeros(3), _IDENTITY, rgba)
         mujoco.mjv_connector(geom, line, width_px, a, b)
         scene.ngeom += 1
 
@@ -212,8 +232,20 @@ class FrameRenderer:
     """The scene of one run in an offscreen buffer: :meth:`render` draws one frame into
     :attr:`pixels` (bottom row first, as OpenGL reads them). Needs a current GL context."""
 
-    def __init__(self, record: RunRecord, size: tuple[int, int], camera: CameraView) -> None:
+    def __init__(self, record: RunRecord, size: tuple[int, int], camera: CameraView,
+                 *, title: str | None = None, trail: bool = False) -> None:
+        """Args:
+            record: The run.
+            size: ``(width, height)`` [pixels].
+            camera: Where the camera looks from.
+            title: A caption drawn at the frame's top right (the side-by-side video's run).
+            trail: Also draw the tool's actual path so far (the side-by-side video: the
+                impedance controller's spiral against the QP's circle).
+        """
         width, height = size
+        self._title = title
+        self._trail = (_trail_points(record.arrays["p_act"], record.board_center,
+                                     record.board_rotation[:, 2]) if trail else None)
         self.record = record
         self.model = scene_model(record, width, height)
         self.data = mujoco.MjData(self.model)
@@ -226,6 +258,8 @@ class FrameRenderer:
         self._path = _path_segments(record.arrays["p_des"], record.board_center,
                                     record.board_rotation[:, 2])
         extra = len(self._path) + (self._ink.n_cells if self._ink is not None else 0) + 8
+        if self._trail is not None:
+            extra += len(self._trail[0])
         self._scene = mujoco.MjvScene(self.model, maxgeom=self.model.ngeom + extra)
         self._option = mujoco.MjvOption()
         cam = mujoco.MjvCamera()
@@ -249,6 +283,8 @@ class FrameRenderer:
         """Frame of logged cycle ``i`` at video time ``t_s`` [s] (the ink as it was then)."""
         a = self.record.arrays
         scene, con = self._scene, self._con
+        # Several renderers may share one GL context (the side-by-side video): bind ours.
+        mujoco.mjr_setBuffer(int(mujoco.mjtFramebuffer.mjFB_OFFSCREEN), con)
         self.data.qpos[self._qpos_adr] = a["q"][i]
         mujoco.mj_forward(self.model, self.data)
         mujoco.mjv_updateScene(self.model, self.data, self._option, None, self._camera,
@@ -258,11 +294,22 @@ class FrameRenderer:
             self._ink.draw(scene, t_s)
             coverage = 1.0 - self._ink.remaining_fraction(t_s)
         _draw_path(scene, self._path, self._line_px)
+        if self._trail is not None:
+            index, points = self._trail
+            shown = int(np.searchsorted(index, i, side="right"))
+            if shown >= 2:
+                # twice as wide: the encoder's half-resolution colour would grey a thin line
+                _draw_path(scene, np.stack([points[:shown - 1], points[1:shown]], axis=1),
+                           2.0 * self._line_px, _TRAIL_RGBA)
         _draw_marker(scene, a["p_des"][i])
         mujoco.mjr_render(self._rect, scene, con)
         left, right = _overlay(self.record, i, t_s, float(self._error_mm[i]), coverage, speed)
         mujoco.mjr_overlay(int(mujoco.mjtFont.mjFONT_NORMAL),
                            int(mujoco.mjtGridPos.mjGRID_TOPLEFT), self._rect, left, right, con)
+        if self._title:
+            mujoco.mjr_overlay(int(mujoco.mjtFont.mjFONT_BIG),
+                               int(mujoco.mjtGridPos.mjGRID_TOPRIGHT), self._rect, self._title,
+                               "", con)
         mujoco.mjr_readPixels(self.pixels, None, self._rect, con)
         return self.pixels
 

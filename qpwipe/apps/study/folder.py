@@ -60,12 +60,20 @@ def load_outcomes(out: str | Path) -> list[RunOutcome]:
     return outcomes
 
 
-def replot(out: str | Path) -> list[Path]:
-    """Redraw every figure of a study folder from its saved traces; returns the overview's."""
+def replot(out: str | Path, progress: bool = False) -> list[Path]:
+    """Redraw every figure of a study folder from its saved traces; returns the overview's.
+    ``progress``: a bar over the runs on stderr (:mod:`qpwipe.apps.progress`)."""
+    from qpwipe.apps.progress import progress_bar
+
     out_dir = Path(out)
     outcomes = load_outcomes(out_dir)
-    for o in outcomes:
-        if o.has_data and len(o.trace.get("t", ())) > 1:
-            plot_tool_xyz(out_dir / o.spec.key / "tool_xyz.png", o)
-            plot_top_view(out_dir / o.spec.key / "top_view.png", o)
+    bar = progress_bar(len(outcomes), progress, "replot", unit="run")
+    try:
+        for o in outcomes:
+            if o.has_data and len(o.trace.get("t", ())) > 1:
+                plot_tool_xyz(out_dir / o.spec.key / "tool_xyz.png", o)
+                plot_top_view(out_dir / o.spec.key / "top_view.png", o)
+            bar.update(1)
+    finally:
+        bar.close()
     return plot_overview(out_dir, outcomes)

@@ -20,18 +20,35 @@ from qpwipe.apps.study.worker import run_spec
 
 
 class _Progress:
-    """Plain-text progress over the runs, one line per finished run (to ``stream``)."""
+    """Progress over the runs, to ``stream``: one line per finished run and, when the stream
+    is a terminal (or forced, :func:`qpwipe.apps.progress.progress_enabled`), a bar with the
+    runs done, the elapsed time and an ETA under those lines."""
 
     def __init__(self, total: int, stream: TextIO | None) -> None:
+        from qpwipe.apps.progress import progress_bar, progress_enabled
+
         self.total = total
         self.done = 0
         self.stream = stream
         self.start = time.perf_counter()
+        self.bar = None
+        if stream is not None and progress_enabled(None, stream):
+            self.bar = progress_bar(total, True, "runs", unit="run", stream=stream,
+                                    every_update=True)
 
     def say(self, text: str) -> None:
-        if self.stream is not None:
-            self.stream.write(text + "\n")
-            self.stream.flush()
+        if self.stream is None:
+            return
+        if self.bar is not None:
+            self.bar.write(text, file=self.stream)
+            return
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def tick(self) -> None:
+        """Redraw the bar (its elapsed time) while runs go on."""
+        if self.bar is not None:
+            self.bar.refresh()
 
     def finished(self, outcome: RunOutcome) -> None:
         self.done += 1
@@ -43,6 +60,12 @@ class _Progress:
         self.say(f"[{self.done}/{self.total}] {bar} {outcome.spec.label:32s} "
                  f"{outcome.status[:60]:12s} {outcome.wall_s:6.1f} s  {info}  "
                  f"(elapsed {time.perf_counter() - self.start:.0f} s)")
+        if self.bar is not None:
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def run_specs(specs: Sequence[RunSpec], jobs: int | None = None,
@@ -78,6 +101,14 @@ def run_into(specs: Sequence[RunSpec], jobs: int | None, progress: TextIO | None
     in ``slots`` when Ctrl-C interrupts)."""
     n_jobs = max(1, min(jobs if jobs is not None else (os.cpu_count() or 1), len(specs) or 1))
     bar = _Progress(len(specs), progress)
+    try:
+        _run_all(specs, n_jobs, runner, slots, bar)
+    finally:
+        bar.close()
+
+
+def _run_all(specs: Sequence[RunSpec], n_jobs: int, runner: Callable[[RunSpec], RunOutcome],
+             slots: list[RunOutcome | None], bar: _Progress) -> None:
     bar.say(f"{len(specs)} runs on {n_jobs} worker process(es)")
     if n_jobs == 1:
         for i, spec in enumerate(specs):
@@ -92,7 +123,8 @@ def run_into(specs: Sequence[RunSpec], jobs: int | None, progress: TextIO | None
             pool.submit(runner, spec): i for i, spec in enumerate(specs)}
         pending = set(futures)
         while pending:
-            done, pending = _wait_futures(pending, return_when="FIRST_COMPLETED")
+            done, pending = _wait_futures(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+            bar.tick()
             for fut in done:
                 i = futures[fut]
                 try:

@@ -12,7 +12,8 @@ import numpy as np
 from qpwipe.apps.study.analysis import analyse_trace, filtered_equilibrium
 from qpwipe.apps.study.specs import RunOutcome, RunSpec
 
-_TRACE_KEYS = ("t", "phase", "p_des", "p_act", "f_des", "f_meas")
+# q: the joint positions [rad] the stiffness study's side-by-side video draws the arm from
+_TRACE_KEYS = ("t", "phase", "q", "p_des", "p_act", "f_des", "f_meas")
 
 
 def run_spec(spec: RunSpec) -> RunOutcome:
@@ -39,6 +40,7 @@ def run_spec(spec: RunSpec) -> RunOutcome:
         trace.update(
             centre=np.array(circle.center), radius=float(circle.radius),
             board_R=np.array(behaviour.board_R), normal=np.array(behaviour.normal),
+            board_point=np.array(behaviour.board.point),
             wipe_start=float(behaviour.phase_starts.get("WIPE", math.nan)),
             force_ramp_s=float(cfg.force_ramp_s), t_c=float(law.t_c),
             t_f=float(law.t_f), laps=int(cfg.laps),
