@@ -123,5 +123,8 @@ def test_a_watched_run_computes_the_same_torques_and_the_view_sees_its_states() 
         assert frame.format == "JPEG" and frame.size == (160, 120)
         assert b"/stream.mjpg" in _get(view.url)
     assert watched.log.n == plain.log.n
-    np.testing.assert_array_equal(watched.log.tau[:watched.log.n], plain.log.tau[:plain.log.n])
+    # Two lockstep runs in one process, neither watched, already differ by up to 8e-13 N m
+    # (rounding, from cycle 1); a view that changed the run would show far above 1e-9 N m.
+    np.testing.assert_allclose(watched.log.tau[:watched.log.n], plain.log.tau[:plain.log.n],
+                               rtol=0.0, atol=1e-9)
     assert not view.running

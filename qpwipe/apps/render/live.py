@@ -171,6 +171,8 @@ class _Feeder:
         self._thread = threading.Thread(target=self._run, name="qpwipe-live-view",
                                         daemon=True)
         self._err = np.zeros(3)
+        # the inked cells' flat indices, in the order of InkGrid.cell_centers (row-major)
+        self._ink_index = np.flatnonzero(ink.inked) if ink is not None else None
 
     def start(self) -> None:
         self._thread.start()
@@ -204,8 +206,8 @@ class _Feeder:
         err -= (err @ self.normal) * self.normal
         h[ERROR_MM] = 1e3 * math.sqrt(float(err @ err))
         h[COVERAGE] = log.coverage[i] if log.has_coverage else math.nan
-        if self.ink is not None and self.ink_block is not None:
-            self.ink_block[:] = self.ink.wiped_t[self.ink.inked]
+        if self.ink is not None and self.ink_block is not None and self._ink_index is not None:
+            np.take(self.ink.wiped_t.reshape(-1), self._ink_index, out=self.ink_block)
         h[DONE] = 1.0 if done else 0.0
         self.published += 1
         h[UPDATES] = self.published
