@@ -5,11 +5,14 @@ with :func:`qpwipe.apps.render.video.render_video` ``--trials`` times and report
 wall time, the CPU time of this process (MuJoCo's offscreen rendering, Mesa's llvmpipe threads
 included) and of the ffmpeg encoder, the frames per second, and the load average before the trial
 (the machine is shared: the wall time follows the CPU the renderer gets, the CPU time does not). The
-target is a wall time no longer than the run's simulated duration.
+target is a wall time no longer than the run's simulated duration. With ``--study DIR`` (a
+folder of ``qpwipe study stiffness``) it times the study's side-by-side video instead (two
+panels of ``--size`` each, :func:`qpwipe.apps.study.stiffness_video.write_stiffness_video`).
 
 Usage::
 
     python benchmarks/video_render.py [--run DIR] [--trials 2] [--size 640x480] [--json PATH]
+    python benchmarks/video_render.py --study DIR [--trials 1]
 
 Prints the figures and writes them as JSON. It never asserts a timing.
 """
@@ -24,19 +27,34 @@ from pathlib import Path
 from typing import Any
 
 
-def trial(run_dir: Path, out: Path, size: tuple[int, int], fps: int) -> dict[str, Any]:
-    """One rendering of ``run_dir``'s video into ``out``."""
-    from qpwipe.apps.render.video import render_video
+def trial(run_dir: Path, out: Path, size: tuple[int, int], fps: int,
+          study: bool = False) -> dict[str, Any]:
+    """One rendering of ``run_dir``'s video into ``out`` (``study``: the side-by-side video
+    of the study folder ``run_dir``, into ``out``'s folder)."""
+    from qpwipe.apps.render.video import VideoReport, render_video
 
     load = os.getloadavg()[0]
     before = os.times()
-    report = render_video(run_dir, out, fps=fps, size=size, progress=False)
+    if study:
+        from qpwipe.apps.study.folder import load_outcomes
+        from qpwipe.apps.study.stiffness_video import write_stiffness_video
+
+        data = write_stiffness_video(out.parent, load_outcomes(run_dir), fps=fps,
+                                     panel_size=size)
+        if "error" in data:
+            raise SystemExit(data["error"])
+        data.pop("frames_per_s", None)
+        data.pop("runs", None)
+        report = VideoReport(**data)
+    else:
+        report = render_video(run_dir, out, fps=fps, size=size, progress=False)
     after = os.times()
     own = (after.user - before.user) + (after.system - before.system)
     encoder = ((after.children_user - before.children_user)
                + (after.children_system - before.children_system))
     return {
-        "frames": report.frames, "sim_duration_s": round(report.sim_duration_s, 3),
+        "frames": report.frames, "width": report.width, "height": report.height,
+        "sim_duration_s": round(report.sim_duration_s, 3),
         "wall_s": round(report.render_s, 3), "frames_per_s": round(report.frames_per_s, 1),
         "cpu_render_s": round(own, 3), "cpu_ffmpeg_s": round(encoder, 3),
         "cpu_ms_per_frame": round(1e3 * (own + encoder) / report.frames, 2),
@@ -49,6 +67,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--run", default=None, help="an existing run folder (default: run the "
                                                     "default scenario first)")
+    parser.add_argument("--study", default=None,
+                        help="a stiffness study's folder: time its side-by-side video")
     parser.add_argument("--trials", type=int, default=2)
     parser.add_argument("--size", default="640x480")
     parser.add_argument("--fps", type=int, default=30)
@@ -56,15 +76,17 @@ def main() -> None:
     args = parser.parse_args()
     width, height = (int(v) for v in args.size.split("x"))
     with tempfile.TemporaryDirectory(prefix="qpwipe-video-bench-") as work:
-        run_dir = Path(args.run) if args.run else Path(work) / "run"
-        if args.run is None:
+        run_dir = Path(args.study or args.run or Path(work) / "run")
+        if args.run is None and args.study is None:
             from qpwipe.apps.wipe import run_wipe
 
             run_wipe(out_dir=run_dir, figures=False)
-        results = [trial(run_dir, Path(work) / f"video{k}.mp4", (width, height), args.fps)
+        results = [trial(run_dir, Path(work) / f"video{k}.mp4", (width, height), args.fps,
+                         study=args.study is not None)
                    for k in range(max(1, args.trials))]
     for k, r in enumerate(results):
-        print(f"trial {k}: {r['frames']} frames ({r['sim_duration_s']} s simulated) in "
+        print(f"trial {k}: {r['frames']} frames {r['width']}x{r['height']} "
+              f"({r['sim_duration_s']} s simulated) in "
               f"{r['wall_s']} s wall = {r['frames_per_s']} frames/s; CPU {r['cpu_render_s']} s "
               f"render + {r['cpu_ffmpeg_s']} s ffmpeg ({r['cpu_ms_per_frame']} ms/frame); "
               f"MUJOCO_GL={r['gl']}; load average {r['load_average_1min']}")
