@@ -7,8 +7,8 @@ writer does, and copies it into a small shared-memory block: time, phase, ``q``,
 reference point, the forces, the in-plane tracking error, the coverage, and the ink's
 first-wiped times. A copy is a few microseconds of Python under the GIL, 30 times a second;
 the torques the loop computes never depend on it. A child process (``python -m
-qpwipe.apps.render.live_server``, niced so the control loop keeps its core) reads the block
-and draws the scene:
+qpwipe.apps.render.live_server``, at nice 19 once ready, its software renderer on one thread,
+so that it takes mostly CPU time the control loop leaves) reads the block and draws the scene:
 
 * ``window``: MuJoCo's passive viewer (``mujoco.viewer.launch_passive``), where a display
   exists (``DISPLAY`` or ``WAYLAND_DISPLAY`` set);
@@ -294,6 +294,7 @@ class LiveView:
         env = dict(os.environ)
         if mode == "web":
             env = child_environment(platforms(self.gl)[0])
+            env.setdefault("LP_NUM_THREADS", "1")  # llvmpipe: one thread, not one per core
         else:
             env.pop("MUJOCO_GL", None)
             env.pop("PYOPENGL_PLATFORM", None)

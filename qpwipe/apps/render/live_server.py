@@ -2,8 +2,9 @@
 
 It reads the states the parent's feeder thread copies into shared memory
 (:mod:`qpwipe.apps.render.live`) and draws them: in MuJoCo's passive viewer (``window``) or
-offscreen, as JPEG frames served over HTTP on 127.0.0.1 (``web``). It runs niced (+10), so
-on a busy machine the control loop keeps its core, and it ends when the parent sets the stop
+offscreen, as JPEG frames served over HTTP on 127.0.0.1 (``web``). Once ready it runs at
+nice 19, with Mesa's software renderer on one thread, so that on a busy machine it takes mostly
+CPU time the control loop leaves; it ends when the parent sets the stop
 slot, when the parent process is gone, or when the window is closed.
 
 The first line on stdout is the parent's answer: ``{"ready": true, "url": ..., "gl": ...}`` or
@@ -309,6 +310,7 @@ def _serve_web(job: dict[str, Any], reader: _Reader, scene: _Scene) -> int:
 
     try:
         draw(None)
+        _step_aside()
         _answer({"ready": True, "mode": "web", "gl": getattr(context, "platform", None)
                  or job["gl"][0], "url": f"http://127.0.0.1:{server.server_address[1]}/"})
         while not reader.should_stop():
@@ -335,6 +337,7 @@ def _serve_window(reader: _Reader, scene: _Scene) -> int:
     except Exception as exc:  # GLFW raises several kinds without a usable display
         _answer({"error": f"MuJoCo's passive viewer did not open: {type(exc).__name__}: {exc}"})
         return 2
+    _step_aside()
     _answer({"ready": True, "mode": "window", "gl": "glfw"})
     try:
         while handle.is_running() and not reader.should_stop():
@@ -354,6 +357,14 @@ def _serve_window(reader: _Reader, scene: _Scene) -> int:
     return 0
 
 
+def _step_aside() -> None:
+    """From now on take mostly CPU time the control loop leaves: the lowest nice level (the
+    start-up, before the parent's run, goes at the parent's level so that it is ready
+    soon)."""
+    with contextlib.suppress(OSError):
+        os.nice(19 - os.nice(0))
+
+
 def _answer(reply: dict[str, Any]) -> None:
     sys.stdout.write(json.dumps(reply) + "\n")
     sys.stdout.flush()
@@ -362,8 +373,6 @@ def _answer(reply: dict[str, Any]) -> None:
 def main(job_path: str) -> int:
     """Entry of the child process; returns its exit status (2: the view could not open)."""
     job = json.loads(Path(job_path).read_text())
-    with contextlib.suppress(OSError):
-        os.nice(10)
     try:
         reader = _Reader(job)
         scene = _Scene(job["scenario"], *(int(v) for v in job["size"]))
