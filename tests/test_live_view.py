@@ -128,3 +128,33 @@ def test_a_watched_run_computes_the_same_torques_and_the_view_sees_its_states() 
     np.testing.assert_allclose(watched.log.tau[:watched.log.n], plain.log.tau[:plain.log.n],
                                rtol=0.0, atol=1e-9)
     assert not view.running
+
+
+def test_a_display_that_does_not_answer_is_named(monkeypatch: pytest.MonkeyPatch,
+                                                  tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("DISPLAY", ":987")  # no X server answers there
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out = tmp_path / "run"
+    assert main(["wipe", "--view", "--out", str(out), "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert "GLFW cannot open a window on this display (DISPLAY=':987'" in err
+    assert "nothing has moved" in err
+    assert not (out / "log.npz").exists()
+
+
+@pytest.mark.skipif(_web_view_ready() is not None, reason=f"no web view here: "
+                                                          f"{_web_view_ready()}")
+def test_cli_runs_with_the_web_view(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    config = tmp_path / "short.toml"
+    config.write_text("[task]\nlaps = 1\nlap_duration_s = 2.0\n[run]\nmax_duration_s = 1.0\n")
+    out = tmp_path / "run"
+    code = main(["wipe", "--view", "--view-port", "0", "--config", str(config), "--out",
+                 str(out), "--no-figures"])
+    captured = capsys.readouterr()
+    assert code == 1, captured.err  # the 1 s bound ends the task before it completes
+    assert "live view: http://127.0.0.1:" in captured.out
+    assert (out / "log.npz").is_file()

@@ -328,7 +328,7 @@ class LiveView:
                 if not chunk:
                     code = proc.wait(5.0)
                     raise ViewUnavailable(f"the view process exited ({code}) before it was "
-                                          "ready")
+                                          "ready (its error output is above)")
                 line += chunk
         reply = json.loads(line.decode().strip().splitlines()[-1])
         if "error" in reply:

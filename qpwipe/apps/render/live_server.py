@@ -328,9 +328,16 @@ def _serve_web(job: dict[str, Any], reader: _Reader, scene: _Scene) -> int:
 
 
 def _serve_window(reader: _Reader, scene: _Scene) -> int:
-    import mujoco
+    import glfw
     import mujoco.viewer
 
+    # MuJoCo's viewer ends the process when GLFW cannot start: ask GLFW first, to answer why.
+    if not glfw.init():
+        shown = ", ".join(f"{k}={os.environ.get(k, '')!r}" for k in ("DISPLAY",
+                                                                      "WAYLAND_DISPLAY"))
+        _answer({"error": f"GLFW cannot open a window on this display ({shown}); use --view "
+                          "web for the browser view"})
+        return 2
     try:
         handle = mujoco.viewer.launch_passive(scene.model, scene.data, show_left_ui=False,
                                               show_right_ui=False)
