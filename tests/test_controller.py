@@ -34,6 +34,7 @@ def _check_limits(ctrl: Controller, state: RobotState, prev: np.ndarray) -> None
     np.testing.assert_allclose(ctrl.command.tau_without_gravity, tau - g, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_equation_of_motion_and_limits_hold_over_10000_random_states(robot) -> None:
     rng = np.random.default_rng(2024)
     ctrl = Controller(robot)
@@ -136,6 +137,7 @@ def _circle_reference(t: float, start: np.ndarray, radius: float, period: float)
     return centre + radius * e_r, radius * w * e_t, radius * dw * e_t - radius * w * w * e_r
 
 
+@pytest.mark.slow
 def test_free_space_circle_converges_below_a_millimetre(robot) -> None:
     ctrl = Controller(robot)
     plant = PinocchioBackend(robot, joint_damping=0.5)
@@ -159,6 +161,7 @@ def test_free_space_circle_converges_below_a_millimetre(robot) -> None:
     assert max(errors[-3000:]) < 1e-3
 
 
+@pytest.mark.slow
 def test_force_task_reaches_the_asked_force_on_a_spring_wall(robot) -> None:
     pose = robot.tool_pose(robot.q_home)
     wall_z = pose.translation[2] - 0.005
@@ -238,8 +241,17 @@ def test_failed_solve_returns_the_safe_rate_limited_torque(robot, monkeypatch) -
     g = robot.gravity(robot.q_home)
     assert ctrl.command.safe and ctrl.diagnostics.failures == 1
     assert np.all(np.isfinite(tau))
-    # damping wants -5 * 0.3 = -1.5 N m above gravity; the rate limit allows 0.95 N m
-    np.testing.assert_allclose(tau - g, -0.95, atol=1e-12)
+    # the braking hold (qpwipe.control.safe_stop) from rest's command: what it wants above
+    # gravity, M ddq + C dq - d dq with ddq = -dq / brake_time, clipped to the rate limit
+    cfg, dq = ctrl.config, state.dq
+    data = robot.model.createData()
+    M = pin.crba(robot.model, data, robot.q_home)
+    M = np.triu(M) + np.triu(M, 1).T
+    coriolis = pin.rnea(robot.model, data, robot.q_home, dq, np.zeros(7)) - g
+    damping = np.minimum(cfg.safe_damping, 0.2 * np.diag(M) / cfg.dt)
+    wanted = M @ (-dq / cfg.safe_brake_time_s) + coriolis - damping * dq
+    np.testing.assert_allclose(tau - g, np.clip(wanted, -0.95, 0.95), atol=1e-12)
+    assert np.count_nonzero(np.abs(wanted) > 0.95) >= 4  # the rate limit binds
 
 
 def test_weights_and_gains_by_task_name(robot) -> None:
@@ -318,6 +330,7 @@ def test_vectorised_bounds_match_a_scalar_reference() -> None:
             assert lo[j] == pytest.approx(min(lw, u), rel=1e-9, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_warm_up_leaves_the_controller_as_it_was(robot) -> None:
     """A controller warmed up before its first step, and again halfway through a contact
     (integrators and the wrench filter running), answers every state as one never warmed up."""
@@ -512,6 +525,7 @@ def _wrench(board: np.ndarray, pressing_n: float, friction_n: float) -> np.ndarr
     return f
 
 
+@pytest.mark.slow
 def test_friction_feedforward_is_the_filtered_coefficient_times_the_latest_force(robot) -> None:
     """The fed-forward friction, on both paths, against an independent computation: the
     first-order filter in closed form over the whole history, ``w_k = (1 - a)^k x_0 +
