@@ -94,6 +94,7 @@ def _get(url: str) -> bytes:
         return bytes(reply.read())
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(_web_view_ready() is not None, reason=f"no web view here: "
                                                           f"{_web_view_ready()}")
 def test_a_watched_run_computes_the_same_torques_and_the_view_sees_its_states() -> None:
@@ -130,6 +131,7 @@ def test_a_watched_run_computes_the_same_torques_and_the_view_sees_its_states() 
     assert not view.running
 
 
+@pytest.mark.slow
 def test_a_display_that_does_not_answer_is_named(monkeypatch: pytest.MonkeyPatch,
                                                   tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
@@ -143,6 +145,7 @@ def test_a_display_that_does_not_answer_is_named(monkeypatch: pytest.MonkeyPatch
     assert not (out / "log.npz").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(_web_view_ready() is not None, reason=f"no web view here: "
                                                           f"{_web_view_ready()}")
 def test_cli_runs_with_the_web_view(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,

@@ -69,6 +69,7 @@ def test_a_bar_not_enabled_writes_nothing() -> None:
     assert stream.getvalue() == ""
 
 
+@pytest.mark.slow
 def test_video_progress_on_stderr_only_when_forced(short_wipe_run: Path, tmp_path: Path,
                                                    capfd: pytest.CaptureFixture[str],
                                                    monkeypatch: pytest.MonkeyPatch) -> None:

@@ -36,6 +36,7 @@ def _green_pixels(panel: np.ndarray) -> int:
     return int(np.count_nonzero((g > r + 20) & (g > b + 20)))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not any(gl.library_found(p) for p in gl.GL_PLATFORMS),
                     reason="no headless OpenGL here: " + gl.missing_message([]))
 def test_a_short_study_writes_the_impedance_and_qp_runs_side_by_side(
