@@ -2,11 +2,12 @@
 
 Exit status of ``qpwipe wipe``: 0 when the task completed; 1 when it did not (a fault, a robot
 lost during the run, an output that could not be written); 2 when it was refused before
-anything moved: bad input (the scenario, the arguments, an ``--out`` that cannot be written)
-or a robot that is not there or not the one named (no answer to libfranka's handshake, another
-robot's model); 3 when the task completed and only the rendering after it failed; 130 after
-SIGINT (Ctrl-C) and 143 after SIGTERM (128 + the signal's number, as a shell reports a process
-the signal ended), whenever it came: the loop stops the robot with the hold first.
+anything moved: bad input (the scenario, the arguments, an ``--out`` that cannot be written),
+a ``--view`` that cannot open here, or a robot that is not there or not the one named (no
+answer to libfranka's handshake, another robot's model); 3 when the task completed and only
+the rendering after it failed; 130 after SIGINT (Ctrl-C) and 143 after SIGTERM (128 + the
+signal's number, as a shell reports a process the signal ended), whenever it came: the loop
+stops the robot with the hold first.
 """
 
 from __future__ import annotations

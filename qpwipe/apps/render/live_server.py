@@ -373,8 +373,13 @@ def _step_aside() -> None:
 
 
 def _answer(reply: dict[str, Any]) -> None:
+    """The one line the parent reads; then stdout goes to /dev/null, so that nothing printed
+    later can fill a pipe nobody reads."""
     sys.stdout.write(json.dumps(reply) + "\n")
     sys.stdout.flush()
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
 
 
 def main(job_path: str) -> int:

@@ -18,7 +18,9 @@ the worker); the parent writes, for each run, ``<out>/<run>/tool_xyz.png`` (the 
 against time, desired and actual: the seed's Fig. 1-3), ``<out>/<run>/top_view.png`` (desired
 and actual path on the board), ``metrics.json`` and ``trace.npz``; and for the study
 ``table.md``, ``table.json`` and three overview figures (``top_views.png``, ``path_errors.png``,
-``spectra.png``). Every file is written atomically. A run that raises is a row marked ``failed``
+``spectra.png``); after the stiffness study, ``side_by_side.mp4``: the impedance run at the
+middle stiffness against the QP run (:mod:`~qpwipe.apps.study.stiffness_video`). Every file is
+written atomically. A run that raises is a row marked ``failed``
 with the reason; the study goes on.
 
 The parts: :mod:`~qpwipe.apps.study.specs` (what a run is and what it gives back),
@@ -27,7 +29,8 @@ The parts: :mod:`~qpwipe.apps.study.specs` (what a run is and what it gives back
 :mod:`~qpwipe.apps.study.sweeps` (the stiffness study's and the sweeps' runs),
 :mod:`~qpwipe.apps.study.analysis` (the measures), :mod:`~qpwipe.apps.study.tables`,
 :mod:`~qpwipe.apps.study.figures`, :mod:`~qpwipe.apps.study.folder` (the run files, read back to
-re-plot) and :mod:`~qpwipe.apps.study.run` (a whole study).
+re-plot), :mod:`~qpwipe.apps.study.run` (a whole study) and
+:mod:`~qpwipe.apps.study.stiffness_video`.
 """
 
 from qpwipe.apps.study.analysis import (
