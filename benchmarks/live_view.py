@@ -65,7 +65,7 @@ def one_run(seconds: float, view: bool) -> dict[str, Any]:
 
 def copy_cost(copies: int) -> dict[str, float]:
     """The feeder's copy of one row into the shared block, timed alone [µs]."""
-    from qpwipe.apps.render.live import HEADER_SLOTS, _Feeder
+    from qpwipe.apps.render.live import BLOCK_SLOTS, _Feeder
     from qpwipe.apps.scenario import Scenario
     from qpwipe.apps.wipe.job import make_backend
     from qpwipe.apps.wipe.log import WipeLog
@@ -79,7 +79,7 @@ def copy_cost(copies: int) -> dict[str, float]:
         log = WipeLog(copies + 10, behaviour)
         ink = getattr(backend, "ink", None)
         block = np.zeros(ink.n_cells) if ink is not None else None
-        feeder = _Feeder(np.zeros(HEADER_SLOTS), block, log, np.array([0.0, 0.0, 1.0]), ink,
+        feeder = _Feeder(np.zeros(BLOCK_SLOTS), block, log, np.array([0.0, 0.0, 1.0]), ink,
                          30.0)
         times = np.empty(copies)
         for k in range(copies):

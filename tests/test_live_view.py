@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import shutil
+import subprocess
 import sys
 import time
 import urllib.request
@@ -18,6 +21,7 @@ from qpwipe.apps.render import live
 from qpwipe.apps.render.live import (
     HEADER_SLOTS,
     SEQ,
+    TRAIL_EVERY,
     LiveView,
     T,
     ViewUnavailable,
@@ -120,6 +124,8 @@ def test_a_watched_run_computes_the_same_torques_and_the_view_sees_its_states() 
         assert state.get("done") is True, state
         assert state["t"] == pytest.approx(last_t, abs=1e-9)
         np.testing.assert_allclose(state["q"], watched.log.q[watched.log.n - 1], atol=1e-12)
+        # every 20th cycle's reference point reached the view's ring (its trail)
+        assert state["reference_points"] == -(-watched.log.n // TRAIL_EVERY)
         frame = Image.open(io.BytesIO(_get(view.url + "frame.jpg")))
         assert frame.format == "JPEG" and frame.size == (160, 120)
         assert b"/stream.mjpg" in _get(view.url)
@@ -161,3 +167,39 @@ def test_cli_runs_with_the_web_view(monkeypatch: pytest.MonkeyPatch, tmp_path: P
     assert code == 1, captured.err  # the 1 s bound ends the task before it completes
     assert "live view: http://127.0.0.1:" in captured.out
     assert (out / "log.npz").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("Xvfb") is None,
+                    reason="no Xvfb here (apt-get install xvfb) to give the window a display")
+def test_the_window_view_on_a_virtual_display(monkeypatch: pytest.MonkeyPatch) -> None:
+    from PIL import ImageGrab
+
+    from qpwipe.apps.wipe.job import run_wipe
+
+    display = f":{400 + os.getpid() % 500}"
+    server = subprocess.Popen(["Xvfb", display, "-screen", "0", "800x600x24", "-nolisten",
+                               "tcp"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.0)
+        monkeypatch.setenv("DISPLAY", display)
+        scenario = scenario_from_dict({"task": {"laps": 1, "lap_duration_s": 2.0},
+                                       "run": {"max_duration_s": 6.0}})
+        with LiveView("auto", startup_timeout_s=120.0) as view:
+            view.open(scenario)
+            assert view.mode == "window" and view.url is None
+            result = run_wipe(scenario, out_dir=None, figures=False, view=view)
+            assert view.published >= 1 and view.running
+            deadline = time.monotonic() + 30.0
+            blue = 0
+            while time.monotonic() < deadline and blue < 200:  # the ink, drawn on the board
+                time.sleep(0.5)
+                shot = np.asarray(ImageGrab.grab(xdisplay=display).convert("RGB")).astype(int)
+                r, g, b = shot[..., 0], shot[..., 1], shot[..., 2]
+                blue = int(np.count_nonzero((b > 70) & (b > 2 * r) & (b > g + 40)))
+            assert blue >= 200, "no ink seen in the window"
+        assert not view.running  # closed with the block
+        assert result.log.n > 0
+    finally:
+        server.terminate()
+        server.wait(10)

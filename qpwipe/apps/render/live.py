@@ -5,8 +5,9 @@ is preallocated and a row is complete once the log's count ``n`` has passed it, 
 thread reads the latest row ``rate_hz`` times a second (30 by default), as the log stream's
 writer does, and copies it into a small shared-memory block: time, phase, ``q``, the
 reference point, the forces, the in-plane tracking error, the coverage, and the ink's
-first-wiped times. A copy is a few microseconds of Python under the GIL, 30 times a second;
-the torques the loop computes never depend on it. A child process (``python -m
+first-wiped times, and the reference point of every 20th cycle since the last copy (a ring
+the view draws the path from). A copy is about 12-14 microseconds of Python under the GIL, 30
+times a second; the torques the loop computes never depend on it. A child process (``python -m
 qpwipe.apps.render.live_server``, at nice 19 once ready, its software renderer on one thread,
 so that it takes mostly CPU time the control loop leaves) reads the block and draws the scene:
 
@@ -63,7 +64,13 @@ SEQ, STOP, ATTACHED, T, PHASE = 0, 1, 2, 3, 4
 Q = slice(5, 12)
 P_DES = slice(12, 15)
 F_MEAS, F_DES, ERROR_MM, COVERAGE, N_CELLS, DONE, UPDATES = 15, 16, 17, 18, 19, 20, 21
+RING_HEAD = 22
 HEADER_SLOTS = 24
+RING_POINTS = 512
+"""Reference points [m, base frame] the ring after the header holds (the view's trail)."""
+TRAIL_EVERY = 20
+"""Cycles between two reference points put in the ring (20 ms at 1 kHz)."""
+BLOCK_SLOTS = HEADER_SLOTS + 3 * RING_POINTS
 
 
 class ViewUnavailable(RenderError):
@@ -143,7 +150,7 @@ def read_state(header: NDArray[np.float64], tries: int = 100) -> ViewState | Non
         if seq == 0.0 or int(seq) % 2 == 1:
             time.sleep(0.0005)
             continue
-        block = header.copy()
+        block = header[:HEADER_SLOTS].copy()
         if header[SEQ] == seq:
             cov = float(block[COVERAGE])
             return ViewState(int(seq), float(block[T]), int(block[PHASE]), block[Q].copy(),
@@ -167,6 +174,7 @@ class _Feeder:
         self.period_s = 1.0 / rate_hz
         self.published = 0
         self._last_row = -1
+        self._next_trail_row = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="qpwipe-live-view",
                                         daemon=True)
@@ -208,6 +216,16 @@ class _Feeder:
         h[COVERAGE] = log.coverage[i] if log.has_coverage else math.nan
         if self.ink is not None and self.ink_block is not None and self._ink_index is not None:
             np.take(self.ink.wiped_t.reshape(-1), self._ink_index, out=self.ink_block)
+        if len(h) >= BLOCK_SLOTS:
+            ring = h[HEADER_SLOTS:BLOCK_SLOTS].reshape(RING_POINTS, 3)
+            head = int(h[RING_HEAD])
+            row = self._next_trail_row
+            while row <= i:
+                ring[head % RING_POINTS] = log.p_des[row]
+                head += 1
+                row += TRAIL_EVERY
+            self._next_trail_row = row
+            h[RING_HEAD] = head
         h[DONE] = 1.0 if done else 0.0
         self.published += 1
         h[UPDATES] = self.published
@@ -282,8 +300,8 @@ class LiveView:
         self._work = tempfile.TemporaryDirectory(prefix="qpwipe-view-")
         work = Path(self._work.name)
         (work / "scenario.toml").write_text(scenario_to_toml(scenario))
-        self._shm = shared_memory.SharedMemory(create=True, size=8 * HEADER_SLOTS)
-        self._header = np.ndarray((HEADER_SLOTS,), dtype=np.float64, buffer=self._shm.buf)
+        self._shm = shared_memory.SharedMemory(create=True, size=8 * BLOCK_SLOTS)
+        self._header = np.ndarray((BLOCK_SLOTS,), dtype=np.float64, buffer=self._shm.buf)
         self._header[:] = 0.0
         job = {"mode": mode, "shm": self._shm.name, "scenario": str(work / "scenario.toml"),
                "attach": str(work / "attach.npz"), "port": self.port,
@@ -392,7 +410,7 @@ class LiveView:
             self._proc = None
         self._header = None
         if self._feeder is not None:
-            self._feeder.header = np.zeros(HEADER_SLOTS)  # no view of freed memory
+            self._feeder.header = np.zeros(BLOCK_SLOTS)  # no view of freed memory
             self._feeder.ink_block = None
         for shm in (self._shm, self._ink_shm):
             if shm is not None:

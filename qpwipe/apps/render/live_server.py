@@ -31,8 +31,11 @@ from numpy.typing import NDArray
 
 from qpwipe.apps.render.live import (
     ATTACHED,
+    BLOCK_SLOTS,
     HEADER_SLOTS,
     N_CELLS,
+    RING_HEAD,
+    RING_POINTS,
     STOP,
     UPDATES,
     ViewState,
@@ -107,14 +110,18 @@ class _Scene:
         self.trail = []
         self.attached = generation
 
+    def add_trail(self, points: NDArray[np.float64]) -> None:
+        """Extend the reference's trail with ``points`` [m, base frame], ``_PATH_STEP_M``
+        apart at least."""
+        for p in points:
+            if not self.trail or float(np.linalg.norm(p - self.trail[-1])) >= _PATH_STEP_M:
+                self.trail.append(p.copy())
+
     def set_state(self, state: ViewState) -> None:
         import mujoco
 
         self.data.qpos[self.qpos_adr] = state.q
         mujoco.mj_kinematics(self.model, self.data)
-        p = state.p_des
-        if not self.trail or float(np.linalg.norm(p - self.trail[-1])) >= _PATH_STEP_M:
-            self.trail.append(p.copy())
         if self.ink is not None and self.ink_block is not None:
             self.ink.set_wiped_t(self.ink_block)
 
@@ -218,12 +225,13 @@ def _handler(frames: _Frames, stopping: threading.Event) -> type[BaseHTTPRequest
     return Handler
 
 
-def _state_dict(state: ViewState | None) -> dict[str, Any]:
+def _state_dict(state: ViewState | None, reference_points: int) -> dict[str, Any]:
     if state is None:
         return {"seq": 0}
     return {"seq": state.seq, "t": state.t_s, "phase": state.phase, "q": state.q.tolist(),
             "f_meas_n": state.f_meas_n, "error_mm": state.error_mm,
-            "coverage": state.coverage, "done": state.done}
+            "coverage": state.coverage, "done": state.done,
+            "reference_points": reference_points}
 
 
 class _Reader:
@@ -231,7 +239,9 @@ class _Reader:
 
     def __init__(self, job: dict[str, Any]) -> None:
         self.shm = _attach_shm(job["shm"])
-        self.header = np.ndarray((HEADER_SLOTS,), dtype=np.float64, buffer=self.shm.buf)
+        self.header = np.ndarray((BLOCK_SLOTS,), dtype=np.float64, buffer=self.shm.buf)
+        self.ring = self.header[HEADER_SLOTS:].reshape(RING_POINTS, 3)
+        self.ring_read = 0
         self.parent_pid = int(job["parent_pid"])
         self.attach_path = str(job["attach"])
         self.period_s = 1.0 / float(job["rate_hz"])
@@ -251,6 +261,14 @@ class _Reader:
         state = read_state(self.header)
         if state is None:
             return None, False
+        head = int(self.header[RING_HEAD])
+        if head < self.ring_read:  # a new run attached
+            self.ring_read = 0
+        start = max(self.ring_read, head - RING_POINTS)
+        if head > start:
+            slots = np.arange(start, head) % RING_POINTS
+            scene.add_trail(self.ring[slots])
+        self.ring_read = head
         scene.set_state(state)
         return state, True
 
@@ -306,7 +324,7 @@ def _serve_web(job: dict[str, Any], reader: _Reader, scene: _Scene) -> int:
         mujoco.mjr_readPixels(pixels, None, rect, con)
         buffer = io.BytesIO()
         Image.fromarray(pixels[::-1]).save(buffer, format="JPEG", quality=80)
-        frames.publish(buffer.getvalue(), _state_dict(state))
+        frames.publish(buffer.getvalue(), _state_dict(state, reader.ring_read))
 
     try:
         draw(None)
@@ -329,6 +347,7 @@ def _serve_web(job: dict[str, Any], reader: _Reader, scene: _Scene) -> int:
 
 def _serve_window(reader: _Reader, scene: _Scene) -> int:
     import glfw
+    import mujoco
     import mujoco.viewer
 
     # MuJoCo's viewer ends the process when GLFW cannot start: ask GLFW first, to answer why.
@@ -344,6 +363,10 @@ def _serve_window(reader: _Reader, scene: _Scene) -> int:
     except Exception as exc:  # GLFW raises several kinds without a usable display
         _answer({"error": f"MuJoCo's passive viewer did not open: {type(exc).__name__}: {exc}"})
         return 2
+    cam = handle.cam  # the videos' view
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = (0.4, 0.05, 0.25)
+    cam.distance, cam.azimuth, cam.elevation = 1.4, 210.0, -30.0
     _step_aside()
     _answer({"ready": True, "mode": "window", "gl": "glfw"})
     try:
@@ -354,9 +377,10 @@ def _serve_window(reader: _Reader, scene: _Scene) -> int:
                     user = handle.user_scn
                     user.ngeom = 0
                     scene.decorate(user, state, 2.0)
-                    if hasattr(handle, "set_texts"):
-                        left, right = scene.overlay(state)
-                        handle.set_texts((None, None, left, right))
+            # set_texts takes the viewer's lock itself (not re-entrant): outside the block
+            if new and hasattr(handle, "set_texts"):
+                left, right = scene.overlay(state)
+                handle.set_texts((None, None, left, right))
             handle.sync()
             time.sleep(reader.period_s)
     finally:
