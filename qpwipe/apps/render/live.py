@@ -6,8 +6,8 @@ thread reads the latest row ``rate_hz`` times a second (30 by default), as the l
 writer does, and copies it into a small shared-memory block: time, phase, ``q``, the
 reference point, the forces, the in-plane tracking error, the coverage, and the ink's
 first-wiped times, and the reference point of every 20th cycle since the last copy (a ring
-the view draws the path from). A copy is about 12-14 microseconds of Python under the GIL, 30
-times a second; the torques the loop computes never depend on it. A child process (``python -m
+the view draws the path from). A copy is 12-25 microseconds of Python under the GIL, 30 times
+a second; the torques the loop computes never depend on it. A child process (``python -m
 qpwipe.apps.render.live_server``, at nice 19 once ready, its software renderer on one thread,
 so that it takes mostly CPU time the control loop leaves) reads the block and draws the scene:
 
