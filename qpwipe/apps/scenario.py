@@ -102,11 +102,17 @@ class Scenario:
 
     def replace(self, section: str, **values: Any) -> Scenario:
         """A copy with ``values`` changed in ``section`` (validated like a file)."""
+        return self.replace_values(section, values)
+
+    def replace_values(self, section: str, values: dict[str, Any],
+                       feasibility: bool = True) -> Scenario:
+        """:meth:`replace` with the values as a dictionary; with ``feasibility=False`` the
+        values are validated but :func:`check_feasibility` is not run."""
         data = scenario_to_dict(self)
         if section not in data:
             raise ConfigError(f"unknown section {section!r}; sections are {sorted(data)}")
         data[section].update(values)
-        return scenario_from_dict(data)
+        return scenario_from_dict(data, feasibility=feasibility)
 
 
 _SECTIONS: dict[str, type] = {
@@ -165,8 +171,9 @@ def _build(section: str, values: dict[str, Any], extra: dict[str, Any] | None = 
         raise ConfigError(f"[{section}] invalid value ({keys}): {exc}") from exc
 
 
-def scenario_from_dict(data: dict[str, Any]) -> Scenario:
-    """Build and validate a :class:`Scenario` from a parsed TOML document."""
+def scenario_from_dict(data: dict[str, Any], feasibility: bool = True) -> Scenario:
+    """Build and validate a :class:`Scenario` from a parsed TOML document; with
+    ``feasibility`` (default) also :func:`check_feasibility`."""
     for section, values in data.items():
         if section not in _SECTIONS:
             raise ConfigError(f"unknown section [{section}]; sections are {sorted(_SECTIONS)}")
@@ -187,7 +194,8 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         run=_build("run", get("run")),
         realtime=_build("realtime", get("realtime")),
     )
-    check_feasibility(scenario)
+    if feasibility:
+        check_feasibility(scenario)
     return scenario
 
 

@@ -99,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     wipe.add_argument("--no-figures", action="store_true")
     sub.add_parser("stub", help="serve the libfranka protocol on loopback (see qpwipe stub -h)")
     sub.add_parser("bench", help="measure the 1 kHz loop (see qpwipe bench -h)")
-    sub.add_parser("study", help="the seed's stiffness study and sweeps (see qpwipe study -h)")
+    sub.add_parser("study", help="the seed's stiffness study and the robustness grid "
+                                 "(see qpwipe study -h)")
     args = parser.parse_args(argv)
     try:
         if args.command == "wipe":

@@ -10,10 +10,12 @@ import sys
 from pathlib import Path
 
 from qpwipe.apps.study.folder import replot
+from qpwipe.apps.study.robustness.grid import BUILTIN_GRIDS
 from qpwipe.apps.study.run import run_study
 from qpwipe.apps.study.specs import NOMINAL_FRICTION
-from qpwipe.apps.study.sweeps import SEED_STIFFNESSES, SWEEPS, stiffness_specs, sweep_specs
+from qpwipe.apps.study.sweeps import SEED_STIFFNESSES, stiffness_specs
 from qpwipe.apps.study.tables import format_table
+from qpwipe.errors import QpwipeError, QpwipeValueError
 
 
 def _positive(text: str) -> float:
@@ -31,7 +33,8 @@ def _count(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``qpwipe study`` argument parser (subcommands ``stiffness`` and ``sweep``)."""
+    """The ``qpwipe study`` argument parser (subcommands ``stiffness``, ``robustness``,
+    ``replot``, and ``sweep``, which says where the sweeps went)."""
     parser = argparse.ArgumentParser(
         prog="qpwipe study",
         description="Compare the QP controller with the seed's impedance controller.")
@@ -53,26 +56,59 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--friction", type=_positive, default=NOMINAL_FRICTION,
                     help="board friction coefficient, > 0 (default 0.5)")
     common(st)
-    sw = sub.add_parser("sweep", help="friction, mass and speed sweeps, QP and impedance")
-    sw.add_argument("--what", choices=[*SWEEPS, "all"], default="all")
-    common(sw)
+    rb = sub.add_parser(
+        "robustness", help="a grid of scenarios on Dask, held to the targets (docs/robustness.md)",
+        description="Run a grid of scenarios (--grid) for each controller on Dask (a local "
+                    "cluster, or --scheduler) and write the pass/fail table and the figure.")
+    rb.add_argument("--grid", default="default", metavar="FILE.toml",
+                    help="the grid: a TOML file or a built-in grid "
+                         f"({', '.join(BUILTIN_GRIDS)}; default: default)")
+    rb.add_argument("--print-grid", action="store_true",
+                    help="print the grid file (the default grid unless --grid) and exit")
+    rb.add_argument("--out", default=None, help="output folder (default runs/robustness-...)")
+    rb.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="an existing Dask cluster's scheduler (tcp://host:port); its workers "
+                         "need qpwipe installed (default: a local cluster on this machine)")
+    rb.add_argument("--workers", type=_count, default=None, metavar="N",
+                    help="worker processes of the local cluster, one thread each (default: "
+                         "one per core)")
+    rb.add_argument("--in-process", action="store_true",
+                    help="run the rows one after the other in this process, without Dask")
+    rb.add_argument("--controller", choices=["qp", "impedance", "both"], default="both",
+                    help="the controllers to run every row with (default both)")
+    rb.add_argument("--row-files", action="store_true",
+                    help="each worker writes its row's log and figures into DIR/rows/<row-id>/")
+    rb.add_argument("--resume", action="store_true",
+                    help="reuse the finished rows already in --out (same scenario)")
+    rb.add_argument("--timeout", type=_positive, default=None, metavar="S",
+                    help="give up after S seconds of wall time (finished rows are kept)")
+    rb.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    rb.add_argument("--quiet", action="store_true", help="no progress lines")
+    sw = sub.add_parser("sweep", help="moved: qpwipe study robustness --grid sweep")
+    sw.add_argument("rest", nargs=argparse.REMAINDER)
     rp = sub.add_parser("replot", help="redraw the figures of a study folder from its traces")
     rp.add_argument("folder")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``qpwipe study stiffness|sweep|replot ...``; returns 0 when every run produced a result (a
-    faulted run is a result), 1 when a run failed, 130 on Ctrl-C."""
+    """``qpwipe study stiffness|robustness|replot ...``; returns 0 when every run produced a
+    result (a faulted run, or a row that misses its targets, is a result), 1 when a run failed,
+    2 for bad arguments or a bad grid, 130 on Ctrl-C."""
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     if args.study == "replot":
         for path in replot(args.folder):
             print(path)
         return 0
-    if args.study == "stiffness":
-        specs = stiffness_specs(args.values, args.friction, args.laps, args.lap_duration)
-    else:
-        specs = sweep_specs(args.what, args.laps, args.lap_duration)
+    if args.study == "sweep":
+        print("qpwipe study sweep: the friction, mass and speed sweeps are a grid of the "
+              "robustness study: run `qpwipe study robustness --grid sweep` (see the grid with "
+              "`qpwipe study robustness --grid sweep --print-grid`, and docs/robustness.md)",
+              file=sys.stderr)
+        return 2
+    if args.study == "robustness":
+        return _robustness(args, list(sys.argv[1:] if argv is None else argv))
+    specs = stiffness_specs(args.values, args.friction, args.laps, args.lap_duration)
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out is not None else Path("runs") / f"study-{args.study}-{stamp}"
     stream = None if args.quiet else sys.stderr
@@ -89,6 +125,56 @@ def main(argv: list[str] | None = None) -> int:
     print(f"table: {(out / 'table.md').resolve()}  ({result.wall_time_s:.1f} s)")
     return 1 if any(o.status.startswith(("failed", "not run")) for o in result.outcomes) else 0
 
+
+def _robustness(args: argparse.Namespace, argv: list[str]) -> int:
+    """``qpwipe study robustness``: print the grid, or run it and print the tables."""
+    from qpwipe.apps.study.robustness.grid import builtin_grid_text, grid_rows, load_grid
+    from qpwipe.apps.study.robustness.run import CONTROLLERS, run_robustness
+    from qpwipe.apps.study.robustness.table import format_table
+
+    try:
+        if args.print_grid:
+            path = Path(args.grid)
+            sys.stdout.write(path.read_text() if path.is_file() else builtin_grid_text(args.grid))
+            return 0
+        grid = load_grid(args.grid)
+        grid_rows(grid)  # every row's scenario, validated before anything starts
+        if args.scheduler is not None and (args.workers is not None or args.in_process):
+            raise QpwipeValueError("--scheduler runs on that cluster's workers: it takes "
+                                   "neither --workers nor --in-process")
+    except QpwipeError as exc:
+        print(f"qpwipe study robustness: error: {exc}", file=sys.stderr)
+        return 2
+    controllers = CONTROLLERS if args.controller == "both" else (args.controller,)
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out is not None else Path("runs") / f"robustness-{stamp}"
+    stream = None if args.quiet else sys.stderr
+    if stream is not None:
+        print(f"qpwipe study robustness ({grid.source}) -> {out}", file=stream)
+    try:
+        result = run_robustness(
+            grid, out, controllers, scheduler=args.scheduler, workers=args.workers,
+            in_process=args.in_process, row_files=args.row_files,
+            figures=not args.no_figures, resume=args.resume, progress=stream,
+            info={"command": "qpwipe study " + " ".join(argv)}, timeout_s=args.timeout)
+    except KeyboardInterrupt:
+        print(f"interrupted; the finished rows are in {out} (--resume goes on)",
+              file=sys.stderr)
+        return 130
+    except QpwipeError as exc:
+        print(f"qpwipe study robustness: error: {exc}; the finished rows are in {out}",
+              file=sys.stderr)
+        return 1
+    for c in controllers:
+        n = result.counts[c]
+        print(f"\n## {c}: {n['passed']} of {n['total']} rows pass\n")
+        print(format_table(grid, result.rows, c))
+    print(f"\ntable: {(out / 'table.md').resolve()}  ({result.wall_time_s:.1f} s, "
+          f"{result.cluster})")
+    if result.figure is not None:
+        print(f"figure: {result.figure.resolve()}")
+    lost = [r for r in result.rows if r["status"].startswith(("failed", "not run"))]
+    return 1 if lost else 0
 
 
 if __name__ == "__main__":

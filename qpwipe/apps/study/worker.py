@@ -5,12 +5,15 @@ from __future__ import annotations
 import math
 import time
 import traceback
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from qpwipe.apps.study.analysis import analyse_trace, filtered_equilibrium
 from qpwipe.apps.study.specs import RunOutcome, RunSpec
+
+if TYPE_CHECKING:
+    from qpwipe.apps.wipe.job import WipeResult
 
 _TRACE_KEYS = ("t", "phase", "p_des", "p_act", "f_des", "f_meas")
 
@@ -23,48 +26,62 @@ def run_spec(spec: RunSpec) -> RunOutcome:
     try:
         from qpwipe.apps.scenario import scenario_from_dict
         from qpwipe.apps.wipe.job import run_wipe
-        from qpwipe.baselines.impedance import ImpedanceController
 
         scenario = scenario_from_dict(spec.scenario_dict())
         result = run_wipe(scenario, out_dir=None, figures=False, progress=None)
-        behaviour = result.behaviour
-        arrays = result.log.arrays()
-        trace: dict[str, Any] = {k: np.array(arrays[k]) for k in _TRACE_KEYS}
-        cfg = behaviour.config
-        trace.update(
-            centre=np.array(behaviour.circle.center), radius=float(behaviour.circle.radius),
-            board_R=np.array(behaviour.board_R), normal=np.array(behaviour.normal),
-            wipe_start=float(behaviour.phase_starts.get("WIPE", math.nan)),
-            force_ramp_s=float(cfg.force_ramp_s), t_c=float(behaviour.wipe_profile.t_c),
-            t_f=float(behaviour.wipe_profile.t_f), laps=int(cfg.laps),
-        )
-        ctrl = behaviour.controller
-        if isinstance(ctrl, ImpedanceController):
-            k_normal = float(ctrl.stiffness_target[2])
-            factor = float(ctrl.config.filter_factor)
-            depth = trace["f_des"] / k_normal if k_normal > 0.0 else 0.0 * trace["f_des"]
-            target = trace["p_des"] - np.outer(depth, trace["normal"])
-            ran = ~np.asarray(arrays["safe"], dtype=bool)
-            p_eq = filtered_equilibrium(target, factor, ran)
-            trace["p_eq"] = p_eq
-            # After the last cycle the controller holds x_d[n] = the next filter step.
-            last = p_eq[-1].copy() if len(p_eq) else np.zeros(3)
-            if len(p_eq) and ran[-1]:
-                last += factor * (target[-1] - p_eq[-1])
-            check = float(np.linalg.norm(last - ctrl.position_d))
-            trace["equilibrium_check_mm"] = check * 1e3
-        measures = analyse_trace(trace)
-        if "equilibrium_check_mm" in trace:
-            measures["equilibrium_reconstruction_error_mm"] = trace["equilibrium_check_mm"]
+        trace, measures = trace_and_measures(result)
         metrics = result.metrics
-        if metrics.get("fault_reason"):
-            status = f"fault: {metrics['fault_reason']}"
-        elif not metrics.get("completed"):
-            status = "incomplete"
-        else:
-            status = "ok"
-        return RunOutcome(spec, status, metrics, measures, trace, time.perf_counter() - start)
+        return RunOutcome(spec, run_status(metrics), metrics, measures, trace,
+                          time.perf_counter() - start)
     except Exception as exc:
         detail = "".join(traceback.format_exception(exc)[-6:])
         return RunOutcome(spec, f"failed: {type(exc).__name__}: {exc}",
                           wall_s=time.perf_counter() - start, error_detail=detail)
+
+
+def run_status(metrics: dict[str, Any]) -> str:
+    """``"fault: <reason>"`` (the task faulted), ``"incomplete"`` (it ended without
+    completing: stopped by ``run.max_duration_s`` or interrupted) or ``"ok"``."""
+    if metrics.get("fault_reason"):
+        return f"fault: {metrics['fault_reason']}"
+    if not metrics.get("completed"):
+        return "incomplete"
+    return "ok"
+
+
+def trace_and_measures(result: WipeResult) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The study's trace of a finished wipe run (the log arrays the figures need, the board
+    geometry and, for an impedance run, its reconstructed filtered equilibrium ``p_eq``) and
+    its :func:`~qpwipe.apps.study.analysis.analyse_trace` measures."""
+    from qpwipe.baselines.impedance import ImpedanceController
+
+    behaviour = result.behaviour
+    arrays = result.log.arrays()
+    trace: dict[str, Any] = {k: np.array(arrays[k]) for k in _TRACE_KEYS}
+    cfg = behaviour.config
+    trace.update(
+        centre=np.array(behaviour.circle.center), radius=float(behaviour.circle.radius),
+        board_R=np.array(behaviour.board_R), normal=np.array(behaviour.normal),
+        wipe_start=float(behaviour.phase_starts.get("WIPE", math.nan)),
+        force_ramp_s=float(cfg.force_ramp_s), t_c=float(behaviour.wipe_profile.t_c),
+        t_f=float(behaviour.wipe_profile.t_f), laps=int(cfg.laps),
+    )
+    ctrl = behaviour.controller
+    if isinstance(ctrl, ImpedanceController):
+        k_normal = float(ctrl.stiffness_target[2])
+        factor = float(ctrl.config.filter_factor)
+        depth = trace["f_des"] / k_normal if k_normal > 0.0 else 0.0 * trace["f_des"]
+        target = trace["p_des"] - np.outer(depth, trace["normal"])
+        ran = ~np.asarray(arrays["safe"], dtype=bool)
+        p_eq = filtered_equilibrium(target, factor, ran)
+        trace["p_eq"] = p_eq
+        # After the last cycle the controller holds x_d[n] = the next filter step.
+        last = p_eq[-1].copy() if len(p_eq) else np.zeros(3)
+        if len(p_eq) and ran[-1]:
+            last += factor * (target[-1] - p_eq[-1])
+        check = float(np.linalg.norm(last - ctrl.position_d))
+        trace["equilibrium_check_mm"] = check * 1e3
+    measures = analyse_trace(trace)
+    if "equilibrium_check_mm" in trace:
+        measures["equilibrium_reconstruction_error_mm"] = trace["equilibrium_check_mm"]
+    return trace, measures
