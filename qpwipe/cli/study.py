@@ -84,8 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="give up after S seconds of wall time (finished rows are kept)")
     rb.add_argument("--no-figures", action="store_true", help="write no PNG figures")
     rb.add_argument("--quiet", action="store_true", help="no progress lines")
-    sw = sub.add_parser("sweep", help="moved: qpwipe study robustness --grid sweep")
-    sw.add_argument("rest", nargs=argparse.REMAINDER)
+    sub.add_parser("sweep", help="moved: qpwipe study robustness --grid sweep")
     rp = sub.add_parser("replot", help="redraw the figures of a study folder from its traces")
     rp.add_argument("folder")
     return parser
@@ -95,27 +94,27 @@ def main(argv: list[str] | None = None) -> int:
     """``qpwipe study stiffness|robustness|replot ...``; returns 0 when every run produced a
     result (a faulted run, or a row that misses its targets, is a result), 1 when a run failed,
     2 for bad arguments or a bad grid, 130 on Ctrl-C."""
-    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    if args.study == "replot":
-        for path in replot(args.folder):
-            print(path)
-        return 0
-    if args.study == "sweep":
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["sweep"]:  # whatever its old options
         print("qpwipe study sweep: the friction, mass and speed sweeps are a grid of the "
               "robustness study: run `qpwipe study robustness --grid sweep` (see the grid with "
               "`qpwipe study robustness --grid sweep --print-grid`, and docs/robustness.md)",
               file=sys.stderr)
         return 2
+    args = build_parser().parse_args(argv)
+    if args.study == "replot":
+        for path in replot(args.folder):
+            print(path)
+        return 0
     if args.study == "robustness":
-        return _robustness(args, list(sys.argv[1:] if argv is None else argv))
+        return _robustness(args, argv)
     specs = stiffness_specs(args.values, args.friction, args.laps, args.lap_duration)
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out is not None else Path("runs") / f"study-{args.study}-{stamp}"
     stream = None if args.quiet else sys.stderr
     if stream is not None:
         print(f"qpwipe study {args.study} -> {out}", file=stream)
-    info = {"command": "qpwipe study " + " ".join(
-        list(sys.argv[1:] if argv is None else argv))}
+    info = {"command": "qpwipe study " + " ".join(argv)}
     try:
         result = run_study(args.study, specs, out, args.jobs, stream, not args.no_figures, info)
     except KeyboardInterrupt:
