@@ -386,7 +386,7 @@ def test_an_existing_cluster_runs_the_rows(tmp_path: Path) -> None:
     grid = parse_grid(TINY_BASE + '[[row]]\nname = "short"\nset = { run.max_duration_s = 0.3 }\n')
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                                   protocol="tcp", host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+                                  dashboard_address="127.0.0.1:0") as cluster:
         result = run_robustness(grid, tmp_path / "ext", ("qp",),
                                 scheduler=cluster.scheduler_address, figures=False,
                                 timeout_s=600.0)

@@ -5,14 +5,17 @@
     stiffness 230, 250 and 270 N/m, damping held at its nominal value (``D = 2 sqrt(200)`` per
     axis, ``impedance.damping_stiffness = 200``), and the QP controller, on the same scene, path
     and board friction.
-``qpwipe study sweep``
+``qpwipe study robustness``
+    a grid of scenarios held to the targets, run on Dask: :mod:`qpwipe.apps.study.robustness`.
+    Its ``sweep`` grid is the sweeps below.
+:func:`~qpwipe.apps.study.sweeps.sweep_specs`
     where each controller breaks: board friction 0.1, 0.3, 0.5, 0.8; the simulated robot's link
     masses 10 % lighter and heavier than the controller's model (``perturbation.mass_scale``
     0.9, 1.1); the wiping speed doubled (``task.lap_duration_s`` halved). Every point runs the
     QP controller and the impedance controller at the seed's middle stiffness (250 N/m, the same
-    nominal damping).
+    nominal damping); ``run_study("sweep", sweep_specs(), out)`` draws its overview figures.
 
-The runs are independent simulations: they go to a process pool (one
+The stiffness study's runs are independent simulations: they go to a process pool (one
 :func:`~qpwipe.apps.wipe.job.run_wipe` per worker process, ``figures=False``, nothing written by
 the worker); the parent writes, for each run, ``<out>/<run>/tool_xyz.png`` (the tool's x, y, z
 against time, desired and actual: the seed's Fig. 1-3), ``<out>/<run>/top_view.png`` (desired

@@ -1,11 +1,12 @@
 """Where the robustness study's rows run: on Dask (``dask.distributed``), or in this process.
 
 :func:`dask_client` gives a client of a ``LocalCluster`` on this machine (worker processes of one
-thread each, bound to 127.0.0.1, no dashboard) or of an existing cluster at a scheduler address
-(``tcp://host:port``: see docs/robustness.md for starting one with ``dask scheduler`` and
-``dask worker``). :func:`run_on_dask` submits one task per row (:func:`~.row.run_row`) and hands
-each result to a callback as it arrives; :func:`run_in_process` does the same without Dask, one
-row after the other, for debugging and for checking that Dask changes nothing.
+thread each; the Dask ports and the HTTP servers bound to 127.0.0.1) or of an existing cluster
+at a scheduler address (``tcp://host:port``: see docs/robustness.md for starting one with
+``dask scheduler`` and ``dask worker``). :func:`run_on_dask` submits one task per row
+(:func:`~.row.run_row`) and hands each result to a callback as it arrives;
+:func:`run_in_process` does the same without Dask, one row after the other, for debugging and
+for checking that Dask changes nothing.
 
 Dask is imported when a cluster is asked for, so the rest of qpwipe runs without it (it is the
 ``study`` extra).
@@ -106,7 +107,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
         n = workers if workers is not None else default_worker_count(os.cpu_count() or 1)
         cluster = distributed.LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-            dashboard_address=None, worker_dashboard_address=None)
+            dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0")
         try:
             client = distributed.Client(cluster, set_as_default=False)
             try:

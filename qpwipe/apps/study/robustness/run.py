@@ -87,8 +87,9 @@ def plan_rows(grid: Grid, controllers: Sequence[str], out: Path, row_files: bool
             scenario = row.scenario.replace_values("run", {"controller": controller},
                                                      feasibility=False)
             row_id = f"{controller}-{row.name}"
-            task = RowTask(row_id, scenario_to_dict(scenario),
-                           str(out / "rows" / row_id) if row_files else None, figures)
+            # absolute: a worker's working folder is its own
+            folder = str(out.resolve() / "rows" / row_id) if row_files else None
+            task = RowTask(row_id, scenario_to_dict(scenario), folder, figures)
             planned.append(PlannedRow(task, row, controller))
     return planned
 
