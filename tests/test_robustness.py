@@ -371,7 +371,8 @@ def test_the_dask_path_gives_the_rows_of_the_in_process_path(tmp_path: Path) -> 
     assert "coverage" not in by_id["qp-mu0.1"]["checks"]  # a 3 cm circle misses the ink
     out = tmp_path / "dask"
     table = json.loads((out / "table.json").read_text())
-    assert table["counts"]["qp"]["total"] == 3 and table["interrupted"] is False
+    assert table["counts"]["qp"] == {"passed": 3, "finished": 4, "total": 4}
+    assert table["interrupted"] is False
     assert (out / "robustness.png").read_bytes().startswith(PNG)
     for row_id in by_id:  # the worker's files and this process's row file
         folder = out / "rows" / row_id
