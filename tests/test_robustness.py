@@ -201,11 +201,15 @@ def test_the_default_grid() -> None:
     assert extras["mass-0.9"].scene.perturbation.mass_scale == 0.9
     assert extras["mass-1.1"].scene.perturbation.mass_scale == 1.1
     assert extras["joint-friction-0.5"].scene.perturbation.frictionloss == (0.5,) * 7
+    noisy = extras["noise-1N-estimated"].sensor
+    assert (noisy.mode, noisy.force_noise_std_n) == ("estimated", 1.0)
+    assert len(rows) == 40
     sweep = grid_rows(load_grid("sweep"))
     assert [r.name for r in sweep] == ["mu0.1", "mu0.3", "mu0.5", "mu0.8", "mass-0.9",
                                        "mass-1.1", "speed-2"]
     assert sweep[-1].scenario.task.lap_duration_s == pytest.approx(2.5)
     assert all(r.scenario.task.laps == 2 for r in sweep)
+    assert {r.scenario.robot.model for r in sweep} == {"panda"}  # the seed's arm
 
 
 def test_the_default_grids_commented_rows_parse_or_name_the_key_still_missing() -> None:
@@ -214,14 +218,13 @@ def test_the_default_grids_commented_rows_parse_or_name_the_key_still_missing() 
     enabled = text[:text.index("# [[row]]")] + "\n".join(
         line[2:] if line.startswith("# ") else line for line in block.splitlines())
     names = re.findall(r'name = "([^"]+)"', block)
-    assert names == ["noise-1N-estimated", "board-up-15mm", "board-down-15mm",
-                     "board-tilt+5deg", "board-tilt-5deg"]
+    assert names == ["board-up-15mm", "board-down-15mm", "board-tilt+5deg", "board-tilt-5deg"]
     try:
         rows = grid_rows(parse_grid(enabled))
     except ConfigError as exc:  # a key another change adds is not in the scenario yet
-        assert re.search(r"unknown key (sensor\.mode|board\.(center|rotation))", str(exc)), exc
+        assert re.search(r"unknown key board\.(center|rotation)", str(exc)), exc
     else:
-        assert [r.name for r in rows[-5:]] == names
+        assert [r.name for r in rows[-4:]] == names
 
 
 # ------------------------------------------------------------------ the targets
@@ -261,8 +264,8 @@ def test_every_target_is_checked_and_the_missed_ones_named() -> None:
         assert check.checks[check.missed[0]]["value"] == value
     everything = check_row(_metrics(**over), 10.0, True)
     assert everything.missed == ("tracking_rms_mm", "tracking_max_mm", "force_rms_error",
-                                 "contact_lost_ms", "approach_peak_force", "limit_violations",
-                                 "solver_failures", "coverage", "completed")
+                                 "contact_lost_ms", "approach_peak_force", "coverage",
+                                 "limit_violations", "solver_failures", "completed")
     # a metric the run did not produce (no WIPE phase) misses
     assert check_row(_metrics(tracking_rms_mm=None), 10.0, True).missed == ("tracking_rms_mm",)
     # the coverage counts only where the path covers the ink, and where it is measured
@@ -425,7 +428,7 @@ def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert main(["robustness", "--print-grid"]) == 0
     printed = capsys.readouterr().out
     assert printed == builtin_grid_text("default")
-    assert len(grid_rows(parse_grid(printed))) == 39
+    assert len(grid_rows(parse_grid(printed))) == 40
     bad = tmp_path / "bad.toml"
     bad.write_text('[[axis]]\nkey = "scene.board_colour"\nvalues = [1]\n')
     assert main(["robustness", "--grid", str(bad), "--out", str(tmp_path / "o")]) == 2

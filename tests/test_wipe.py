@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import json
 
+import mujoco
 import numpy as np
 import pytest
 
 from qpwipe.apps.scenario import load_scenario, scenario_from_dict, scenario_to_toml
 from qpwipe.apps.wipe.job import run_wipe
-from qpwipe.apps.wipe.metrics import TARGETS, check_targets, format_summary
+from qpwipe.apps.wipe.metrics import TARGETS, check_targets, format_summary, targets_for
 from qpwipe.backends.mujoco.backend import MujocoBackend
 from qpwipe.behaviours.wiping import Phase
 from qpwipe.cli import main as cli_main
@@ -83,6 +84,75 @@ def test_outputs_are_written_and_readable(short_run) -> None:
     assert not list(out.glob(".*.tmp"))  # no half-written files left
 
 
+def test_true_force_metrics_equal_the_measured_ones_without_noise(short_run) -> None:
+    """With the ideal sensor (no noise, no filter) the measured pressing force is the
+    simulator's contact force along the normal, so both sets of figures agree."""
+    result, out = short_run
+    m = result.metrics
+    log = np.load(out / "log.npz")
+    assert m["true_force_known"] is True
+    np.testing.assert_allclose(log["f_true"], np.maximum(log["f_meas"], 0.0), rtol=0, atol=1e-9)
+    for name in ("force_rms_error", "force_max", "force_mean", "force_std"):
+        assert m[f"{name}_n"] == pytest.approx(m[f"{name}_measured_n"], abs=1e-9), name
+
+
+def test_true_force_metric_differs_from_the_measured_one_under_noise(tmp_path) -> None:
+    """With 1 N of gaussian noise on each force component, the measured force's error is the
+    true error plus the noise: measured minus true is the noise itself (std 1 N, mean 0), and
+    since this cycle's noise is independent of this cycle's true force, the mean squares add,
+    ``rms_measured^2 = rms_true^2 + 1 N^2`` (within the sampling error of ~4000 cycles)."""
+    scenario = scenario_from_dict({**SHORT, "sensor": {"force_noise_std_n": 1.0, "seed": 3}})
+    result = run_wipe(scenario, out_dir=tmp_path, figures=False)
+    m = result.metrics
+    log = np.load(tmp_path / "log.npz")
+    wipe = log["phase"] == int(Phase.WIPE)
+    noise = (log["f_meas"] - log["f_true"])[wipe]
+    assert noise.size > 3000
+    assert np.std(noise) == pytest.approx(1.0, rel=0.05)
+    assert abs(np.mean(noise)) < 0.1
+    true_rms = float(np.sqrt(np.mean((log["f_des"] - log["f_true"])[wipe] ** 2)))
+    assert m["force_rms_error_n"] == pytest.approx(true_rms, rel=1e-12)
+    assert m["force_rms_error_measured_n"] ** 2 == pytest.approx(true_rms**2 + 1.0, rel=0.1)
+    assert m["force_rms_error_measured_n"] > m["force_rms_error_n"] + 0.3
+    assert m["force_max_measured_n"] > m["force_max_n"]
+    assert m["targets_met"]["force_rms_error_n"] is True
+
+
+def test_targets_follow_the_setpoint_and_an_unknown_true_force_is_not_a_miss() -> None:
+    assert targets_for(10.0) == TARGETS
+    assert targets_for(20.0)["force_rms_error_n"] == ("<=", 2.0)
+    assert targets_for(20.0)["approach_peak_force_n"] == ("<=", 30.0)
+    assert targets_for(5.0)["force_rms_error_n"] == ("<=", 1.0)
+    assert targets_for(5.0)["approach_peak_force_n"] == ("<=", 7.5)
+    robot = {"force_rms_error_n": None, "true_force_known": False}
+    assert check_targets(robot)["force_rms_error_n"] is None
+    no_wipe = {"force_rms_error_n": None, "true_force_known": True}
+    assert check_targets(no_wipe)["force_rms_error_n"] is False
+    assert check_targets({"force_rms_error_n": 1.5}, targets_for(20.0))["force_rms_error_n"]
+
+
+@pytest.mark.parametrize("friction", [0.7, 1.0])
+def test_high_friction_wipe_meets_the_targets_without_chattering(friction) -> None:
+    """Issue 15's regression: at board friction 0.7 the feedforward of the filtered friction
+    made the normal force chatter at period 2 in bursts of +-9 N (force RMS error 1.78 N,
+    contact lost; at 1.0: 3.83 N, 184 ms lost, this shortened lap at twice the speed). The
+    friction scaled by the latest force holds the contact: every target of the setpoint, and
+    the period-2 part of the true force, ``|f[k+1] - 2 f[k] + f[k-1]| / 4`` over 20 cycles,
+    stays a small fraction of a newton."""
+    task = {**SHORT["task"], "lap_duration_s": 2.5}
+    scenario = scenario_from_dict({"task": task, "scene": {"board_friction": friction}})
+    result = run_wipe(scenario, figures=False)
+    m = result.metrics
+    assert m["completed"], m["fault_reason"]
+    failed = {k: m[k] for k, ok in check_targets(m, targets_for(10.0)).items() if not ok}
+    assert not failed, f"targets missed: {failed}"
+    log = result.log.arrays()
+    wipe = log["phase"] == int(Phase.WIPE)
+    second = np.abs(np.convolve(log["f_true"], [1.0, -2.0, 1.0], "same")) / 4.0
+    chatter = np.convolve(second, np.ones(20) / 20.0, "same")[wipe]
+    assert chatter.max() < 0.5, chatter.max()
+
+
 class _FailingBackend(MujocoBackend):
     """A sim that dies after a number of cycles (a lost robot)."""
 
@@ -124,6 +194,8 @@ def test_interrupted_run_leaves_readable_output(tmp_path, exc) -> None:
         ({"realtime": {"cpus": [-1]}}, "realtime.cpus"),
         ({"realtime": {"gc": False}}, "realtime.gc"),
         ({"run": {"wait": "nap"}}, "run.wait"),
+        ({"robot": {"model": "fer"}}, "robot.model"),
+        ({"scene": {"robot": "panda"}}, "scene.robot"),
     ],
 )
 def test_bad_configuration_is_rejected_with_the_key_named(data, key) -> None:
@@ -138,6 +210,45 @@ def test_print_config_round_trips(tmp_path, capsys) -> None:
     path = tmp_path / "s.toml"
     path.write_text(text)
     assert load_scenario(path) == load_scenario(None)
+
+
+def test_the_robot_section_round_trips_and_builds_every_part(tmp_path) -> None:
+    default = load_scenario(None)
+    assert default.robot.model == "fr3" and default.scene.robot == "fr3"
+    assert "[robot]\nmodel = \"fr3\"" in scenario_to_toml(default)
+    panda = default.replace("robot", model="panda")
+    assert panda.scene.robot == "panda" and panda.robot_model().name == "panda"
+    path = tmp_path / "panda.toml"
+    path.write_text(scenario_to_toml(panda))
+    again = load_scenario(path)
+    assert again == panda and again.scene.robot == "panda"
+    assert again.robot_model().limits is PANDA_LIMITS
+    # the sim is built from the same section
+    backend = MujocoBackend(again.scene)
+    try:
+        q = again.robot_model().q_home + 0.05
+        backend.reset(q)
+        backend.data.qvel[:] = 0.0
+        mujoco.mj_forward(backend.model, backend.data)
+        np.testing.assert_allclose(backend.data.qfrc_bias[:7], again.robot_model().gravity(q),
+                                   atol=1e-9)
+    finally:
+        backend.close()
+
+
+@pytest.mark.parametrize("robot", ["fr3", "panda"])
+def test_cli_robot_meets_every_target_of_the_default_scenario(robot, tmp_path, capsys) -> None:
+    """``qpwipe wipe --robot ROBOT``: the whole default scenario in MuJoCo."""
+    out = tmp_path / "out"
+    rc = cli_main(["wipe", "--robot", robot, "--out", str(out), "--no-figures"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert f"robot={robot}" in text
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["robot"] == robot and m["completed"], m
+    assert all(ok for ok in m["targets_met"].values()), m["targets_met"]
+    saved = load_scenario(out / "scenario.toml")
+    assert saved.robot.model == robot and saved.scene.robot == robot
 
 
 def test_cli_rejects_bad_config_before_anything_moves(tmp_path, capsys) -> None:

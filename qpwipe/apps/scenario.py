@@ -11,10 +11,13 @@ Sections and the dataclass each one fills:
 substeps)
 ``[pad]``          :class:`qpwipe.robot.model.PadGeometry` (shared by the controller and the sim)
 ``[perturbation]`` :class:`qpwipe.backends.mujoco.config.Perturbation` (sim robot against the model)
-``[sensor]``       :class:`qpwipe.backends.mujoco.config.ForceSensorConfig` (f_ext noise, filter)
+``[sensor]``       :class:`qpwipe.backends.mujoco.config.ForceSensorConfig` (f_ext: ideal or
+                   estimated, noise, filter)
+``[robot]``        :class:`RobotConfig` (which arm: ``"fr3"`` or ``"panda"``, for every part)
 ``[run]``          :class:`RunConfig` (which controller and backend)
 ``[realtime]``     :class:`qpwipe.realtime.hygiene.RealtimeConfig` (the loop's real-time hygiene:
                    GC, CPU affinity, SCHED_FIFO, memory lock)
+``[output]``       :class:`OutputConfig` (the video and Rerun recording made after a run)
 =================  ====================================================================
 
 ``qpwipe wipe --print-config`` prints the default file. An unknown section or key, or a bad
@@ -40,10 +43,32 @@ from qpwipe.control.solver import SolverSettings
 from qpwipe.errors import ConfigError, QpwipeValueError
 from qpwipe.realtime.config import WAIT_MODES
 from qpwipe.realtime.hygiene import RealtimeConfig
+from qpwipe.robot.description import DEFAULT_ROBOT, ROBOT_NAMES
 from qpwipe.robot.model import PadGeometry, RobotModel
 
 CONTROLLERS = ("qp", "impedance")
 BACKENDS = ("sim", "franka")
+
+
+@dataclass(frozen=True, slots=True)
+class RobotConfig:
+    """Which arm the run is for; every part uses it: the controller's model and limits, the
+    MuJoCo scene (``scene.robot``), the stub's model, the trajectories' limits, the figures.
+
+    Attributes:
+        model: ``"fr3"`` (Franka Research 3, the default: what pylibfranka drives) or
+            ``"panda"`` (Franka Emika Robot, the seed's).
+    """
+
+    model: str = DEFAULT_ROBOT
+
+    def __post_init__(self) -> None:
+        if self.model not in ROBOT_NAMES:
+            raise QpwipeValueError(f"model must be one of {list(ROBOT_NAMES)}, got {self.model!r}")
+
+    def robot_model(self, pad: PadGeometry | None = None) -> RobotModel:
+        """The controller's :class:`~qpwipe.robot.model.RobotModel` of this arm with ``pad``."""
+        return RobotModel(pad=pad, robot=self.model)
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,6 +112,54 @@ class RunConfig:
             raise QpwipeValueError(f"wait must be one of {WAIT_MODES}, got {self.wait!r}")
 
 
+@dataclass(frozen=True, slots=True)
+class OutputConfig:
+    """What is rendered from a run's log after the run (never inside the 1 kHz loop).
+
+    Attributes:
+        video: Write an mp4 of the run (:func:`qpwipe.apps.render.video.render_video`).
+        video_file: Its path, relative to the run folder unless absolute.
+        video_speed: Simulated seconds per video second (1 = real time, 2 = twice as fast).
+        video_fps: Frames per second of the video.
+        video_size: Width and height of the video [pixels] (even numbers, for yuv420p).
+        rerun: Write a Rerun recording (:func:`qpwipe.apps.render.rerun_export.write_rerun`;
+            needs the ``viz`` extra).
+        rerun_file: Its path, relative to the run folder unless absolute.
+    """
+
+    video: bool = False
+    video_file: str = "run.mp4"
+    video_speed: float = 1.0
+    video_fps: int = 30
+    video_size: tuple[int, int] = (640, 480)
+    rerun: bool = False
+    rerun_file: str = "run.rrd"
+
+    def __post_init__(self) -> None:
+        for name in ("video", "rerun"):
+            if not isinstance(getattr(self, name), bool):
+                raise QpwipeValueError(f"{name} must be true or false")
+        for name in ("video_file", "rerun_file"):
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value:
+                raise QpwipeValueError(f"{name} must be a non-empty path, got {value!r}")
+        speed = self.video_speed
+        if isinstance(speed, bool) or not isinstance(speed, int | float) or not (
+                math.isfinite(speed) and speed > 0.0):
+            raise QpwipeValueError(f"video_speed must be a number > 0, got {speed!r}")
+        object.__setattr__(self, "video_speed", float(speed))
+        fps = self.video_fps
+        if isinstance(fps, bool) or not isinstance(fps, int) or not 1 <= fps <= 240:
+            raise QpwipeValueError(f"video_fps must be an integer in [1, 240], got {fps!r}")
+        size = self.video_size
+        if (not isinstance(size, tuple) or len(size) != 2
+                or not all(isinstance(v, int) and not isinstance(v, bool) for v in size)
+                or not all(16 <= v <= 4096 and v % 2 == 0 for v in size)):
+            raise QpwipeValueError(
+                f"video_size must be [width, height], even integers in [16, 4096], got {size!r}"
+            )
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A whole run's settings (see the module docstring for the sections)."""
@@ -99,6 +172,19 @@ class Scenario:
     sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
     run: RunConfig = field(default_factory=RunConfig)
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+
+    def __post_init__(self) -> None:
+        if self.scene.robot != self.robot.model:
+            raise ConfigError(
+                f"robot.model = {self.robot.model!r} but the scene's robot is "
+                f"{self.scene.robot!r}: the scene is built from [robot] model"
+            )
+
+    def robot_model(self) -> RobotModel:
+        """The controller's model: ``[robot] model`` with the scene's pad."""
+        return self.robot.robot_model(self.scene.pad)
 
     def replace(self, section: str, **values: Any) -> Scenario:
         """A copy with ``values`` changed in ``section`` (validated like a file)."""
@@ -126,6 +212,8 @@ _SECTIONS: dict[str, type] = {
     "sensor": ForceSensorConfig,
     "run": RunConfig,
     "realtime": RealtimeConfig,
+    "robot": RobotConfig,
+    "output": OutputConfig,
 }
 # Fields filled from other sections (nested dataclasses) or not settable from a file.
 _NESTED = {
@@ -133,7 +221,7 @@ _NESTED = {
     ("scene", "pad"): "pad",
     ("scene", "perturbation"): "perturbation",
 }
-_SKIPPED = {("scene", "ink_area")}
+_SKIPPED = {("scene", "ink_area"), ("scene", "robot")}  # scene.robot is [robot] model
 
 
 def _fields(section: str) -> dict[str, dataclasses.Field[Any]]:
@@ -185,14 +273,18 @@ def scenario_from_dict(data: dict[str, Any], feasibility: bool = True) -> Scenar
     perturbation = _build("perturbation", get("perturbation"))
     impedance_values = get("impedance")
     impedance_values.setdefault("translational_stiffness", 250.0)
+    robot = _build("robot", get("robot"))
     scenario = Scenario(
         task=_build("task", get("task")),
         controller=_build("controller", get("controller"), {"solver": solver}),
         impedance=_build("impedance", impedance_values),
-        scene=_build("scene", get("scene"), {"pad": pad, "perturbation": perturbation}),
+        scene=_build("scene", get("scene"),
+                     {"pad": pad, "perturbation": perturbation, "robot": robot.model}),
         sensor=_build("sensor", get("sensor")),
         run=_build("run", get("run")),
         realtime=_build("realtime", get("realtime")),
+        robot=robot,
+        output=_build("output", get("output")),
     )
     if feasibility:
         check_feasibility(scenario)
@@ -245,11 +337,11 @@ def check_feasibility(scenario: Scenario) -> None:
             f"task.radius_m = {task.radius_m} m: the circle around {centre.round(3).tolist()} "
             f"(with the pad) leaves the {scene.board_size[0]} x {scene.board_size[1]} m board"
         )
-    robot = RobotModel(pad=scene.pad)
-    from qpwipe.behaviours.wiping import _wipe_orientation  # the behaviour's own orientation rule
+    robot = scenario.robot_model()
+    from qpwipe.behaviours.phases import wipe_orientation  # the behaviour's own rule
 
     home = robot.tool_pose(robot.q_home)
-    R_wipe = _wipe_orientation(home.rotation, n)
+    R_wipe = wipe_orientation(home.rotation, n)
     try:
         q = robot.inverse_kinematics(centre, R_wipe)
     except QpwipeValueError as exc:
@@ -289,6 +381,7 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, dict[str, Any]]:
         return out
 
     return {
+        "robot": table(scenario.robot, "robot"),
         "run": table(scenario.run, "run"),
         "realtime": table(scenario.realtime, "realtime"),
         "task": table(scenario.task, "task"),
@@ -299,6 +392,7 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, dict[str, Any]]:
         "pad": table(scenario.scene.pad, "pad"),
         "perturbation": table(scenario.scene.perturbation, "perturbation"),
         "sensor": table(scenario.sensor, "sensor"),
+        "output": table(scenario.output, "output"),
     }
 
 

@@ -4,6 +4,7 @@ printing)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as _dt
 import math
 import sys
@@ -12,10 +13,11 @@ from pathlib import Path
 from qpwipe.apps.study.folder import replot
 from qpwipe.apps.study.robustness.grid import BUILTIN_GRIDS
 from qpwipe.apps.study.run import run_study
-from qpwipe.apps.study.specs import NOMINAL_FRICTION
+from qpwipe.apps.study.specs import NOMINAL_FRICTION, STUDY_ROBOT
 from qpwipe.apps.study.sweeps import SEED_STIFFNESSES, stiffness_specs
 from qpwipe.apps.study.tables import format_table
 from qpwipe.errors import QpwipeError, QpwipeValueError
+from qpwipe.robot.description import ROBOT_NAMES
 
 
 def _positive(text: str) -> float:
@@ -49,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="worker processes (default: every core)")
         p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
         p.add_argument("--quiet", action="store_true", help="no progress lines")
+        p.add_argument("--robot", choices=list(ROBOT_NAMES), default=STUDY_ROBOT,
+                       help=f"the arm (default {STUDY_ROBOT}: the seed's robot, which the "
+                            "stiffness study reproduces)")
 
     st = sub.add_parser("stiffness", help="the seed's stiffness study (its section 2.2)")
     st.add_argument("--values", type=_positive, nargs="+", default=list(SEED_STIFFNESSES),
@@ -63,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--grid", default="default", metavar="FILE.toml",
                     help="the grid: a TOML file or a built-in grid "
                          f"({', '.join(BUILTIN_GRIDS)}; default: default)")
+    rb.add_argument("--robot", choices=list(ROBOT_NAMES), default=None,
+                    help="the arm of every row (default: the grid's [base], else the "
+                         "scenario's default)")
     rb.add_argument("--print-grid", action="store_true",
                     help="print the grid file (the default grid unless --grid) and exit")
     rb.add_argument("--out", default=None, help="output folder (default runs/robustness-...)")
@@ -108,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.study == "robustness":
         return _robustness(args, argv)
-    specs = stiffness_specs(args.values, args.friction, args.laps, args.lap_duration)
+    specs = stiffness_specs(args.values, args.friction, args.laps, args.lap_duration,
+                            robot=args.robot)
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out is not None else Path("runs") / f"study-{args.study}-{stamp}"
     stream = None if args.quiet else sys.stderr
@@ -137,6 +146,9 @@ def _robustness(args: argparse.Namespace, argv: list[str]) -> int:
             sys.stdout.write(path.read_text() if path.is_file() else builtin_grid_text(args.grid))
             return 0
         grid = load_grid(args.grid)
+        if args.robot is not None:
+            grid = dataclasses.replace(
+                grid, base_settings={**grid.base_settings, "robot.model": args.robot})
         grid_rows(grid)  # every row's scenario, validated before anything starts
         if args.scheduler is not None and (args.workers is not None or args.in_process):
             raise QpwipeValueError("--scheduler runs on that cluster's workers: it takes "

@@ -52,19 +52,29 @@ def run_status(metrics: dict[str, Any]) -> str:
 def trace_and_measures(result: WipeResult) -> tuple[dict[str, Any], dict[str, Any]]:
     """The study's trace of a finished wipe run (the log arrays the figures need, the board
     geometry and, for an impedance run, its reconstructed filtered equilibrium ``p_eq``) and
-    its :func:`~qpwipe.apps.study.analysis.analyse_trace` measures."""
+    its :func:`~qpwipe.apps.study.analysis.analyse_trace` measures.
+
+    Raises:
+        TypeError: the run's path is not the config's circle under its trapezoid (the
+            measures are defined on that circle only).
+    """
     from qpwipe.baselines.impedance import ImpedanceController
+    from qpwipe.motion.paths import CircularPath
+    from qpwipe.motion.profiles import TrapezoidalProfile
 
     behaviour = result.behaviour
     arrays = result.log.arrays()
     trace: dict[str, Any] = {k: np.array(arrays[k]) for k in _TRACE_KEYS}
     cfg = behaviour.config
+    circle, law = behaviour.path, behaviour.time_law
+    if not isinstance(circle, CircularPath) or not isinstance(law, TrapezoidalProfile):
+        raise TypeError("the study analyses the config's circle under its trapezoid")
     trace.update(
-        centre=np.array(behaviour.circle.center), radius=float(behaviour.circle.radius),
+        centre=np.array(circle.center), radius=float(circle.radius),
         board_R=np.array(behaviour.board_R), normal=np.array(behaviour.normal),
         wipe_start=float(behaviour.phase_starts.get("WIPE", math.nan)),
-        force_ramp_s=float(cfg.force_ramp_s), t_c=float(behaviour.wipe_profile.t_c),
-        t_f=float(behaviour.wipe_profile.t_f), laps=int(cfg.laps),
+        force_ramp_s=float(cfg.force_ramp_s), t_c=float(law.t_c),
+        t_f=float(law.t_f), laps=int(cfg.laps),
     )
     ctrl = behaviour.controller
     if isinstance(ctrl, ImpedanceController):

@@ -12,7 +12,13 @@ from qpwipe.apps.wipe.job import (
     write_outputs,
 )
 from qpwipe.apps.wipe.log import WipeLog
-from qpwipe.apps.wipe.metrics import TARGETS, check_targets, compute_metrics, format_summary
+from qpwipe.apps.wipe.metrics import (
+    TARGETS,
+    check_targets,
+    compute_metrics,
+    format_summary,
+    targets_for,
+)
 
 __all__ = [
     "TARGETS",
@@ -24,5 +30,6 @@ __all__ = [
     "make_backend",
     "make_controller",
     "run_wipe",
+    "targets_for",
     "write_outputs",
 ]

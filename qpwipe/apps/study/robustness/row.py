@@ -80,7 +80,10 @@ def run_row(task: RowTask) -> dict[str, Any]:
         from qpwipe.apps.wipe.job import run_wipe
 
         result = run_wipe(scenario, out_dir=task.out_dir, figures=task.figures, progress=None)
-        _, measures = trace_and_measures(result)
+        try:
+            _, measures = trace_and_measures(result)
+        except TypeError:  # another path than the circle: the metrics only
+            measures = {}
         metrics = dict(result.metrics)
         return {"row_id": task.row_id, "status": run_status(metrics), "metrics": metrics,
                 "measures": measures, "wall_s": time.perf_counter() - start,

@@ -1,6 +1,7 @@
 """The targets every row of the robustness study is held to, scaled by the row's force setpoint.
 
-For a row pressing with ``F`` [N] (``task.wipe_force_n``):
+For a row pressing with ``F`` [N] (``task.wipe_force_n``), the wipe job's
+:func:`~qpwipe.apps.wipe.metrics.targets_for` and whether the task completed:
 
 ======================  ======================================================================
 ``tracking_rms_mm``     <= 1.0 mm (in-plane tool error during WIPE, RMS)
@@ -10,9 +11,9 @@ For a row pressing with ``F`` [N] (``task.wipe_force_n``):
                         ``force_rms_error_measured_n``), else the measured one
 ``contact_lost_ms``     == 0 (time in WIPE after the force ramp with the force below 1 N)
 ``approach_peak_force``  <= 1.5 F N (the largest force before the circle starts)
+``coverage``            >= 0.95, where the row's path covers the ink (:func:`path_covers_ink`)
 ``limit_violations``    == 0 (cycles with a joint position, velocity, torque or rate limit out)
 ``solver_failures``     == 0
-``coverage``            >= 0.95, where the row's path covers the ink (:func:`path_covers_ink`)
 ``completed``           the task ran to its end (no fault, not stopped by ``max_duration_s``)
 ======================  ======================================================================
 
@@ -29,13 +30,7 @@ from typing import Any
 import numpy as np
 
 from qpwipe.apps.scenario import Scenario
-
-TRACKING_RMS_MM = 1.0
-TRACKING_MAX_MM = 3.0
-FORCE_RMS_FLOOR_N = 1.0
-FORCE_RMS_FRACTION = 0.1
-APPROACH_PEAK_FACTOR = 1.5
-COVERAGE_MIN = 0.95
+from qpwipe.apps.wipe.metrics import targets_for
 
 _TRUE_FORCE_KEY = "force_rms_error_n"
 _MEASURED_FORCE_KEY = "force_rms_error_measured_n"
@@ -90,9 +85,10 @@ class RowCheck:
 
 def force_metric(metrics: Mapping[str, Any]) -> tuple[str, str]:
     """Which force-error metric the row is held to, and whether it is the true force:
-    ``("force_rms_error_n", "true")`` when the metrics also carry the measured one under its
-    own name (the true force is known), else ``("force_rms_error_n", "measured")`` (the only
-    force error is the measured one), or the measured key when the true one is None."""
+    ``("force_rms_error_n", "true")`` when the metrics carry the measured one beside it under
+    its own name and the true one is known, ``("force_rms_error_measured_n", "measured")`` when
+    the true one is None (a backend without the true force), and ``("force_rms_error_n",
+    "measured")`` for metrics with one force error only, the measured one."""
     if _MEASURED_FORCE_KEY in metrics:
         if metrics.get(_TRUE_FORCE_KEY) is not None:
             return _TRUE_FORCE_KEY, "true"
@@ -100,23 +96,25 @@ def force_metric(metrics: Mapping[str, Any]) -> tuple[str, str]:
     return _TRUE_FORCE_KEY, "measured"
 
 
+_NAMES = {"force_rms_error_n": "force_rms_error", "approach_peak_force_n": "approach_peak_force"}
+_SHORT = {"tracking_rms_mm": "rms", "tracking_max_mm": "max", "force_rms_error_n": "F",
+          "contact_lost_ms": "lost", "approach_peak_force_n": "peak", "coverage": "cov",
+          "limit_violations": "lim", "solver_failures": "qp"}
+
+
 def row_targets(setpoint_n: float, force_key: str = _TRUE_FORCE_KEY,
                 coverage: bool = True) -> tuple[Target, ...]:
-    """The targets of a row pressing with ``setpoint_n`` [N] (see the module docstring);
-    without ``coverage`` the coverage target is left out (the path does not cover the ink)."""
-    targets = [
-        Target("tracking_rms_mm", "tracking_rms_mm", "<=", TRACKING_RMS_MM, "rms"),
-        Target("tracking_max_mm", "tracking_max_mm", "<=", TRACKING_MAX_MM, "max"),
-        Target("force_rms_error", force_key, "<=",
-               max(FORCE_RMS_FLOOR_N, FORCE_RMS_FRACTION * setpoint_n), "F"),
-        Target("contact_lost_ms", "contact_lost_ms", "==", 0.0, "lost"),
-        Target("approach_peak_force", "approach_peak_force_n", "<=",
-               APPROACH_PEAK_FACTOR * setpoint_n, "peak"),
-        Target("limit_violations", "limit_violations", "==", 0, "lim"),
-        Target("solver_failures", "solver_failures", "==", 0, "qp"),
-    ]
-    if coverage:
-        targets.append(Target("coverage", "coverage", ">=", COVERAGE_MIN, "cov"))
+    """The targets of a row pressing with ``setpoint_n`` [N]: the wipe job's
+    :func:`~qpwipe.apps.wipe.metrics.targets_for` (the force error read from ``force_key``),
+    then ``completed``; without ``coverage`` the coverage target is left out (the path does not
+    cover the ink)."""
+    targets = []
+    for metric, (op, bound) in targets_for(setpoint_n).items():
+        if metric == "coverage" and not coverage:
+            continue
+        key = force_key if metric == _TRUE_FORCE_KEY else metric
+        targets.append(Target(_NAMES.get(metric, metric), key, op, float(bound),
+                              _SHORT.get(metric, metric[:4])))
     targets.append(Target("completed", "completed", "==", True, "end"))
     return tuple(targets)
 
