@@ -49,9 +49,9 @@ task.approach_velocity_m_s = 0.4
 task.approach_acceleration_m_s2 = 1.0
 """
 
-# Frictions below the chattering range: there a run repeats itself to ~1e-12. (Where the
-# normal force chatters, mu = 1.0 on this path, two runs of the same scenario in one process
-# can already differ by 15 % in tracking_rms_mm: the contact amplifies last-bit differences.)
+# Low frictions: there a run repeats itself to ~1e-12. (A run whose normal force chatters,
+# losing and regaining contact, amplifies last-bit differences: two runs of the same such
+# scenario in one process have differed by 15 % in tracking_rms_mm.)
 TINY_GRID = TINY_BASE + """
 [[axis]]
 key = "scene.board_friction"
