@@ -92,7 +92,7 @@ set = { perturbation.mass_scale = 1.1, task.wipe_force_n = 12.0 }
 name = "quoted-keys"
 set = { "scene.board_friction" = 0.3 }
 """)
-    rows = grid_rows(grid)
+    rows = grid_rows(grid, refusals=False)  # feasibility: see the refused-row test
     assert [r.name for r in rows] == [
         "mu0.2-wipe_force_n5-speed1", "mu0.2-wipe_force_n5-speed2",
         "mu0.2-wipe_force_n20-speed1", "mu0.2-wipe_force_n20-speed2",
@@ -108,7 +108,7 @@ set = { "scene.board_friction" = 0.3 }
         assert s.task.lap_duration_s == pytest.approx(lap / row.values["speed"])
         assert s.task.laps == 1  # no [base]: the default scenario with one lap
         assert s.scene.perturbation.mass_scale == 1.0
-        assert row.kind == "product" and row.refused is None
+        assert row.kind == "product"
     heavy = rows[8].scenario
     assert heavy.scene.perturbation.mass_scale == 1.1
     assert heavy.task.wipe_force_n == 12.0
@@ -135,13 +135,13 @@ values = [0.9]
 
 
 def test_unknown_keys_are_named() -> None:
-    with pytest.raises(ConfigError, match=r"unknown key scene\.board_colour") as exc:
+    with pytest.raises(ConfigError, match=r"scene\.board_colour: unknown key") as exc:
         parse_grid('[[axis]]\nkey = "scene.board_colour"\nvalues = ["red"]\n', "g.toml")
     assert "g.toml" in str(exc.value) and "board_friction" in str(exc.value)  # the valid keys
     with pytest.raises(ConfigError, match=r"row paint: unknown key paint\.colour: the scenario "
                                           r"has no section \[paint\]"):
         parse_grid('[[row]]\nname = "paint"\nset = { paint.colour = "red" }\n')
-    with pytest.raises(ConfigError, match=r"unknown key task\.lap_time"):
+    with pytest.raises(ConfigError, match=r"task\.lap_time: unknown key"):
         parse_grid('[base]\ntask.lap_time = 3.0\n')
     with pytest.raises(ConfigError, match="'laps' is not a scenario key"):
         parse_grid('[[row]]\nname = "x"\nset = { laps = 2 }\n')
@@ -152,10 +152,10 @@ def test_bad_values_are_named_by_key_and_value() -> None:
         parse_grid('[[axis]]\nkey = "scene.board_friction"\nvalues = [0.5, -1.0]\n')
     text = str(exc.value)
     assert "axis scene.board_friction value -1.0" in text
-    assert "scene.board_friction = -1.0" in text and "must be > 0" in text
+    assert "scene.board_friction: " in text and "must be > 0" in text
     with pytest.raises(ConfigError, match=r"row slow: speed must be a number > 0.*got 0"):
         parse_grid('[[row]]\nname = "slow"\nset = { speed = 0 }\n')
-    with pytest.raises(ConfigError, match=r"row v: perturbation\.frictionloss = \[0\.5\]"):
+    with pytest.raises(ConfigError, match=r"row v: .*perturbation\.frictionloss"):
         parse_grid('[[row]]\nname = "v"\nset = { perturbation.frictionloss = [0.5] }\n')
 
 
@@ -182,7 +182,7 @@ def test_malformed_grids_are_rejected_with_the_reason() -> None:
 def test_an_infeasible_row_is_refused_not_a_grid_error() -> None:
     rows = grid_rows(parse_grid('[[row]]\nname = "too-hard"\nset = { task.wipe_force_n = 70.0 }\n'
                                 '[[row]]\nname = "fine"\nset = { task.wipe_force_n = 15.0 }\n'))
-    assert rows[0].refused is not None and "task.wipe_force_n = 70.0 N exceeds" in rows[0].refused
+    assert rows[0].refused is not None and "task.wipe_force_n: 70.0 N exceeds" in rows[0].refused
     assert rows[1].refused is None
 
 
@@ -193,7 +193,7 @@ def test_the_default_grid() -> None:
         ("scene.board_friction", [0.1, 0.3, 0.5, 0.7, 0.9, 1.0]),
         ("task.wipe_force_n", [5.0, 10.0, 20.0]),
         ("speed", [1.0, 2.0])]
-    rows = grid_rows(grid)
+    rows = grid_rows(grid, refusals=False)
     product = [r for r in rows if r.kind == "product"]
     assert len(product) == 36
     assert all(r.scenario.task.laps == 1 for r in rows)
@@ -204,7 +204,7 @@ def test_the_default_grid() -> None:
     noisy = extras["noise-1N-estimated"].sensor
     assert (noisy.mode, noisy.force_noise_std_n) == ("estimated", 1.0)
     assert len(rows) == 40
-    sweep = grid_rows(load_grid("sweep"))
+    sweep = grid_rows(load_grid("sweep"), refusals=False)
     assert [r.name for r in sweep] == ["mu0.1", "mu0.3", "mu0.5", "mu0.8", "mass-0.9",
                                        "mass-1.1", "speed-2"]
     assert sweep[-1].scenario.task.lap_duration_s == pytest.approx(2.5)
@@ -220,7 +220,7 @@ def test_the_default_grids_commented_rows_parse_or_name_the_key_still_missing() 
     names = re.findall(r'name = "([^"]+)"', block)
     assert names == ["board-up-15mm", "board-down-15mm", "board-tilt+5deg", "board-tilt-5deg"]
     try:
-        rows = grid_rows(parse_grid(enabled))
+        rows = grid_rows(parse_grid(enabled), refusals=False)
     except ConfigError as exc:  # a key another change adds is not in the scenario yet
         assert re.search(r"unknown key board\.(center|rotation)", str(exc)), exc
     else:
@@ -321,7 +321,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_runs_only_the_rest(
     status = {r["id"]: r["status"] for r in table["rows"]}
     assert status["qp-board_friction0.5"] == "ok"
     assert status["qp-board_friction2"] == status["qp-board_friction3"] == "not run: interrupted"
-    assert status["qp-refused"].startswith("refused: task.wipe_force_n = 70.0 N exceeds")
+    assert status["qp-refused"].startswith("refused: the scenario: task.wipe_force_n: 70.0 N")
     assert table["interrupted"] is True
     saved = json.loads((out / "rows" / "qp-board_friction0.5" / "row.json").read_text())
     assert saved["passed"] is True and saved["scenario"]["scene"]["board_friction"] == 0.5
@@ -428,11 +428,11 @@ def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert main(["robustness", "--print-grid"]) == 0
     printed = capsys.readouterr().out
     assert printed == builtin_grid_text("default")
-    assert len(grid_rows(parse_grid(printed))) == 40
+    assert len(grid_rows(parse_grid(printed), refusals=False)) == 40
     bad = tmp_path / "bad.toml"
     bad.write_text('[[axis]]\nkey = "scene.board_colour"\nvalues = [1]\n')
     assert main(["robustness", "--grid", str(bad), "--out", str(tmp_path / "o")]) == 2
-    assert "unknown key scene.board_colour" in capsys.readouterr().err
+    assert "scene.board_colour: unknown key" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # nothing started
     assert main(["robustness", "--grid", "nonesuch"]) == 2
     assert "no grid file 'nonesuch'" in capsys.readouterr().err

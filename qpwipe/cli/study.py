@@ -149,7 +149,7 @@ def _robustness(args: argparse.Namespace, argv: list[str]) -> int:
         if args.robot is not None:
             grid = dataclasses.replace(
                 grid, base_settings={**grid.base_settings, "robot.model": args.robot})
-        grid_rows(grid)  # every row's scenario, validated before anything starts
+        grid_rows(grid, refusals=False)  # every row's values, checked before anything starts
         if args.scheduler is not None and (args.workers is not None or args.in_process):
             raise QpwipeValueError("--scheduler runs on that cluster's workers: it takes "
                                    "neither --workers nor --in-process")

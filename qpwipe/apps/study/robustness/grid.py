@@ -286,9 +286,8 @@ def apply_settings(base: Scenario, settings: Mapping[str, Any], where: str) -> S
     for section, values in by_section.items():
         try:
             scenario = scenario.replace_values(section, values, feasibility=False)
-        except ConfigError as exc:
-            given = ", ".join(f"{section}.{k} = {v!r}" for k, v in values.items())
-            raise ConfigError(f"{where}: {given}: {exc}") from exc
+        except ConfigError as exc:  # its message names each key and what is wrong with it
+            raise ConfigError(f"{where}: {exc}") from exc
     if speed is not None:
         if (isinstance(speed, bool) or not isinstance(speed, int | float)
                 or not math.isfinite(speed) or speed <= 0.0):
@@ -341,10 +340,12 @@ def product_row_name(grid: Grid, combo: Sequence[Any]) -> str:
     return re.sub(r"[^A-Za-z0-9._+=-]", "_", name)
 
 
-def grid_rows(grid: Grid) -> list[GridRow]:
+def grid_rows(grid: Grid, refusals: bool = True) -> list[GridRow]:
     """Every row of ``grid``: the product of the axes in file order (the last axis fastest),
     then the extra rows; raises :class:`~qpwipe.errors.ConfigError` when two rows share a
-    name or a combination of values is invalid."""
+    name or a combination of values is invalid. With ``refusals`` (default) each row's
+    :attr:`GridRow.refused` is decided (:func:`~qpwipe.apps.scenario.check_feasibility`
+    plans the row's motions: about half a second a row); without, it is None."""
     base = base_scenario(grid)
     rows: list[GridRow] = []
     if grid.axes:
@@ -354,11 +355,11 @@ def grid_rows(grid: Grid) -> list[GridRow]:
             settings = {**values}
             scenario = apply_settings(base, settings, f"grid {grid.source}, row {name}")
             rows.append(GridRow(name, "product", values, settings, scenario,
-                                _refusal(scenario)))
+                                _refusal(scenario) if refusals else None))
     for extra in grid.rows:
         scenario = apply_settings(base, extra.settings, f"grid {grid.source}, row {extra.name}")
         rows.append(GridRow(extra.name, "extra", {}, dict(extra.settings), scenario,
-                            _refusal(scenario)))
+                            _refusal(scenario) if refusals else None))
     seen: dict[str, int] = {}
     for i, row in enumerate(rows):
         if row.name in seen:
