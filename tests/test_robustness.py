@@ -342,13 +342,17 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_runs_only_the_rest(
 
 def test_the_dask_path_gives_the_rows_of_the_in_process_path(tmp_path: Path) -> None:
     grid = parse_grid(TINY_GRID, "tiny")
-    here = run_robustness(grid, tmp_path / "here", ("qp",), in_process=True, figures=False)
+    # both with row files: the job's metrics then say what it streamed (log_stream)
+    here = run_robustness(grid, tmp_path / "here", ("qp",), in_process=True, row_files=True,
+                          figures=False)
     dask = run_robustness(grid, tmp_path / "dask", ("qp",), workers=2, row_files=True,
                           figures=True, timeout_s=900.0)
     assert "local Dask cluster at tcp://127.0.0.1:" in dask.cluster
     assert [r["id"] for r in dask.rows] == ["qp-mu0.1", "qp-mu0.4", "qp-fast-20N",
                                             "qp-cut-short"]
-    skip = ("wall_time_s", "step_us_p50", "step_us_p99", "loop")
+    # the host's timing, not the simulation: wall times and the loop's lateness
+    skip = ("wall_time_s", "step_us_p50", "step_us_p99", "loop", "late_commands",
+            "command_success_rate", "longest_miss_run", "loss_warnings")
     for a, b in zip(here.rows, dask.rows, strict=True):
         assert b["status"] == a["status"], (a["status"], b["status"])
         assert b["passed"] == a["passed"] and b["missed"] == a["missed"]
