@@ -28,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from qpwipe._compiled import F1, R1, F, compiled, void
 from qpwipe._validation import finite_float, positive_float
 from qpwipe.behaviours.sinks import ReferenceArrays, ReferenceSink
 from qpwipe.errors import QpwipeValueError
@@ -41,9 +42,9 @@ from qpwipe.motion import (
 from qpwipe.robot.rotations import rotation_slerp_into
 
 __all__ = [
-    "NORMAL_ACCELERATION_M_S2", "ContactPass", "ContactRamp", "ContactWatch", "Descent",
-    "ForceProfile", "LiftOff", "PoseSegment", "Stroke", "lap_time_law",
-    "wipe_orientation",
+    "NORMAL_ACCELERATION_M_S2", "TURN_ACCELERATION_RAD_S2", "TURN_VELOCITY_RAD_S", "ContactPass",
+    "ContactRamp", "ContactWatch", "Descent", "ForceProfile", "LiftOff", "PoseSegment", "Stroke",
+    "lap_time_law", "wipe_orientation",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -51,6 +52,13 @@ FloatArray = NDArray[np.float64]
 NORMAL_ACCELERATION_M_S2 = 0.2
 """Acceleration limit of the moves along the board normal, the descent and the lift-off
 [m/s^2]."""
+
+TURN_VELOCITY_RAD_S = 0.5
+"""Angular velocity limit [rad/s] of a :class:`PoseSegment` that turns the pad."""
+
+TURN_ACCELERATION_RAD_S2 = 1.0
+"""Angular acceleration limit [rad/s^2] of a :class:`PoseSegment` that turns the pad (5 deg
+in 0.6 s)."""
 
 MAX_LOSS_EVENTS = 10
 """Contact losses recorded as events; later ones are only counted."""
@@ -74,8 +82,12 @@ def wipe_orientation(home_rotation: FloatArray, normal: FloatArray) -> FloatArra
 class PoseSegment:
     """A rectilinear move from ``start`` to ``end`` [m] with the orientation slerped from
     ``R_start`` to ``R_end``, both under one minimum-time trapezoid (``v_max`` [m/s],
-    ``a_max`` [m/s^2]) starting at ``t_start`` [s]. A move of (almost) no length still turns,
-    over 2 s.
+    ``a_max`` [m/s^2], and the turn within :data:`TURN_VELOCITY_RAD_S` and
+    :data:`TURN_ACCELERATION_RAD_S2`) starting at ``t_start`` [s]. A move of (almost) no
+    length still turns, over 2 s.
+
+    :meth:`start_at` may move the planned ends (a surface found by touch, not where it was
+    told): the move then runs straight between the moved ends under the planned profile.
 
     Attributes:
         point: The end point [m] (a copy of ``end``).
@@ -98,14 +110,28 @@ class PoseSegment:
             self.profile = TrapezoidalProfile.from_limits(0.0, 1.0, 1.0, 1.0)
             self.length = 0.0
         else:
+            angle = float(np.linalg.norm(self.rotvec))
+            if angle > 0.0:  # the turn's rates are the move's times angle / length
+                v_max = min(v_max, TURN_VELOCITY_RAD_S * length / angle)
+                a_max = min(a_max, TURN_ACCELERATION_RAD_S2 * length / angle)
             self.profile = TrapezoidalProfile.from_limits(0.0, length, v_max, a_max)
             self.trajectory = PathTrajectory(RectilinearPath(start, end), self.profile, t_start)
             self.length = length
         self.t_end = t_start + self.profile.t_f
+        self._shift_start = np.zeros(3)
+        self._shift_delta = np.zeros(3)  # end shift minus start shift
+        self._shifted = False
 
-    def start_at(self, t_start: float) -> None:
+    def start_at(self, t_start: float, start_shift: FloatArray | None = None,
+                 end_shift: FloatArray | None = None) -> None:
         """Start the (planned) move at ``t_start`` [s]: a transition of the state machine
         on the 1 kHz path, with nothing planned or allocated.
+
+        ``start_shift`` and ``end_shift`` [m] (base frame; None: zero) move the planned start
+        and end points: the move then goes straight from ``start + start_shift`` to
+        ``end + end_shift`` under the planned profile, its speed and acceleration scaled by the
+        ratio of the lengths (a few per cent for ends moved by millimetres on a move of
+        centimetres); the orientation is the planned one.
 
         Raises:
             QpwipeValueError: ``t_start`` is not finite (the move is left as it was).
@@ -115,6 +141,16 @@ class PoseSegment:
         self.t_end = t_start + self.profile.t_f
         if self.trajectory is not None:
             self.trajectory.start_at(t_start)
+        self._shifted = start_shift is not None or end_shift is not None
+        if self._shifted:
+            _shift_ends(start_shift, end_shift, self._shift_start, self._shift_delta)
+
+    @property
+    def end_point(self) -> FloatArray:
+        """Where the move ends as last started [m] (the planned :attr:`point`, moved by its
+        end shift; a new array)."""
+        return self.point + self._shift_start + self._shift_delta if self._shifted \
+            else self.point.copy()
 
     def sample(self, t: float, p: FloatArray, v: FloatArray, a: FloatArray, R: FloatArray,
                w: FloatArray, dw: FloatArray) -> None:
@@ -132,6 +168,40 @@ class PoseSegment:
         rotation_slerp_into(self.R_start, self.rotvec, frac, R)
         np.multiply(self.axis_base, dfrac, out=w)
         np.multiply(self.axis_base, ddfrac, out=dw)
+        if self._shifted:
+            _moved_ends_into(self._shift_start, self._shift_delta, frac, dfrac, ddfrac, p, v, a)
+
+
+def _shift_ends(start_shift: FloatArray | None, end_shift: FloatArray | None,
+                shift_start: FloatArray, shift_delta: FloatArray) -> None:
+    """``shift_start = start_shift`` and ``shift_delta = end_shift - start_shift`` (None is
+    zero), in place."""
+    if start_shift is None:
+        shift_start[:] = 0.0
+    else:
+        np.copyto(shift_start, start_shift)
+    if end_shift is None:
+        np.negative(shift_start, out=shift_delta)
+    else:
+        np.subtract(end_shift, shift_start, out=shift_delta)
+
+
+@compiled(void(R1, R1, F, F, F, F1, F1, F1))
+def _moved_ends_into(
+    shift_start: np.ndarray, shift_delta: np.ndarray, frac: float, dfrac: float,
+    ddfrac: float, p: np.ndarray, v: np.ndarray, a: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """A straight move between moved ends: ``p += shift_start + frac shift_delta``,
+    ``v += dfrac shift_delta``, ``a += ddfrac shift_delta`` (``frac`` the fraction of the
+    move done, ``dfrac``, ``ddfrac`` its rates [1/s, 1/s^2])."""
+    if (shift_start.shape[0] != 3 or shift_delta.shape[0] != 3 or p.shape[0] != 3
+            or v.shape[0] != 3 or a.shape[0] != 3):
+        raise ValueError("_moved_ends_into needs arrays of shape (3,)")
+    for i in range(3):
+        d = shift_delta[i]
+        p[i] += shift_start[i] + frac * d
+        v[i] += dfrac * d
+        a[i] += ddfrac * d
 
 
 class Descent:
@@ -154,9 +224,10 @@ class Descent:
         self.segment = PoseSegment(hover_point, hover_point - distance_m * normal, rotation,
                                    rotation, speed_m_s, NORMAL_ACCELERATION_M_S2, 0.0)
 
-    def start_at(self, t: float) -> None:
-        """Start descending at ``t`` [s]."""
-        self.segment.start_at(t)
+    def start_at(self, t: float, shift: FloatArray | None = None) -> None:
+        """Start descending at ``t`` [s], from the planned hover point moved by ``shift`` [m]
+        (base frame; None: as planned)."""
+        self.segment.start_at(t, shift, shift)
 
     def step(self, t: float, measured_n: float) -> int:
         """One cycle at ``t`` [s] with the measured pressing force ``measured_n`` [N]."""
