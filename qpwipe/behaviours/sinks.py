@@ -66,6 +66,9 @@ class ReferenceSink(Protocol):
     robot: RobotModel
     reference: ReferenceArrays
     """The arrays the behaviour writes the reference into; :meth:`step` tracks them."""
+    tool_position: NDArray[np.float64]
+    """The tool's position [m], base frame, at the state of the last :meth:`step` or
+    :meth:`hold`: a view the next one overwrites (reading it costs nothing)."""
 
     def press(self, force_n: float) -> None:
         """Press on the board with ``force_n`` [N] (the first call after a release enters
@@ -73,6 +76,15 @@ class ReferenceSink(Protocol):
 
     def release(self) -> None:
         """Leave contact: every axis tracks the reference again (nothing when not pressing)."""
+
+    def use_board(self, board_rotation: NDArray[np.float64]) -> None:
+        """Press on a board of frame ``board_rotation`` (columns: in-plane x, in-plane y,
+        normal; base frame) from the next contact on: checked and prepared here, a cost that
+        belongs off a transition's cycle.
+
+        Raises:
+            QpwipeValueError: ``board_rotation`` is not a rotation, or the sink is pressing.
+        """
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
         """The controller's torque [N m] for ``state``, tracking :attr:`reference`."""
@@ -120,6 +132,7 @@ class QPSink:
         t = controller.tracking
         t.has_reference = True  # the behaviour owns the reference from now on
         self.reference = ReferenceArrays(t.p_ref, t.v_ref, t.a_ref, t.R_ref, t.w_ref, t.dw_ref)
+        self.tool_position = controller.terms.position
 
     def track(self, p: NDArray[np.float64], v: NDArray[np.float64], a: NDArray[np.float64],
               R: NDArray[np.float64], w: NDArray[np.float64], dw: NDArray[np.float64]) -> None:
@@ -140,6 +153,11 @@ class QPSink:
         if self._pressing:
             self._switch.leave()
             self._pressing = False
+
+    def use_board(self, board_rotation: NDArray[np.float64]) -> None:
+        if self._pressing:
+            raise QpwipeValueError("use_board: the sink is pressing; release the board first")
+        self._switch = self.controller.contact_switch(board_rotation)
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
         return self.controller.step(state)
@@ -198,6 +216,7 @@ class ImpedanceSink:
         self.command = controller.command
         self.robot = controller.robot
         self.reference = ReferenceArrays.zeros()
+        self.tool_position = controller.terms.position
         self._depth = 0.0
         self._normal = check_rotation("board_rotation", board_rotation)[:, 2].copy()
         self._target = np.zeros(3)
@@ -208,6 +227,11 @@ class ImpedanceSink:
 
     def release(self) -> None:
         self._depth = 0.0
+
+    def use_board(self, board_rotation: NDArray[np.float64]) -> None:
+        if self._depth > 0.0:
+            raise QpwipeValueError("use_board: the sink is pressing; release the board first")
+        self._normal = check_rotation("board_rotation", board_rotation)[:, 2].copy()
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
         """The equilibrium pose from this cycle's reference, then the impedance law."""
