@@ -10,8 +10,9 @@ method the 1 kHz path calls.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,8 +22,8 @@ from qpwipe.errors import QpwipeValueError
 from qpwipe.motion import ArcLengthPath, TimeLaw
 
 __all__ = [
-    "PATH_PLANE_TOLERANCE_M", "Board", "BoardPath", "ScalarPath", "check_on_board",
-    "path_in_base",
+    "PATH_PLANE_TOLERANCE_M", "Board", "BoardPath", "PlaneOffset", "ScalarPath",
+    "board_moved_to", "check_on_board", "path_in_base", "plane_offset", "tilted_board",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -70,6 +71,100 @@ class Board:
         """Signed distance [m] of ``points`` ((3,) or (N, 3), base frame) above the board
         plane, along the outward normal."""
         return (np.asarray(points, dtype=float) - self.point) @ self.normal
+
+
+def _board_of(point: FloatArray, R: FloatArray) -> Board:
+    """A :class:`Board` of arrays: ``point`` (3,) [m] and ``R`` (3, 3)."""
+    return Board((float(point[0]), float(point[1]), float(point[2])),
+                 tuple(tuple(float(v) for v in row) for row in R))
+
+
+def _turn_onto(normal_from: FloatArray, normal_to: FloatArray) -> FloatArray:
+    """The smallest rotation (3, 3) taking the unit vector ``normal_from`` onto ``normal_to``
+    (Rodrigues; the two less than half a turn apart)."""
+    axis = np.cross(normal_from, normal_to)
+    s, c = float(np.linalg.norm(axis)), float(normal_from @ normal_to)
+    if s < 1e-15:
+        return np.eye(3)
+    k = axis / s
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+
+
+def tilted_board(told: Board, normal: FloatArray, height_m: float) -> Board:
+    """The board whose plane has the outward ``normal`` (base frame, normalised here) and
+    crosses ``told``'s normal through its surface point ``height_m`` [m] above it; its frame is
+    ``told``'s turned by the smallest rotation taking one normal onto the other, with its
+    origin on that line.
+
+    This is how a plane found by touch becomes a board: the told board carried onto it, so
+    that a point given in the told board's frame lands where the same point of the real board
+    is (for a board that is where it was told in the plane and only higher or tilted).
+
+    Raises:
+        QpwipeValueError: ``normal`` zero, not finite, or half a turn or more from ``told``'s.
+    """
+    n = np.asarray(normal, dtype=float)
+    norm = float(np.linalg.norm(n)) if n.shape == (3,) else 0.0
+    if not (norm > 0.0 and math.isfinite(norm)):
+        raise QpwipeValueError(f"normal must be a finite nonzero 3-vector, got {normal!r}")
+    n = n / norm
+    if float(n @ told.normal) <= 0.0:
+        raise QpwipeValueError(
+            f"normal {n.round(4).tolist()} is a quarter turn or more from the told board's "
+            f"{told.normal.round(4).tolist()}"
+        )
+    R = _turn_onto(told.normal, n) @ told.R
+    return _board_of(told.point + float(height_m) * told.normal, R)
+
+
+class PlaneOffset(NamedTuple):
+    """Where a plane is relative to a reference board.
+
+    Attributes:
+        height_m: Distance [m] from the reference's surface point to the plane along the
+            reference's normal (positive: the plane is above it).
+        tilt_rad: Angle [rad] between the two normals.
+        tilt_x_rad, tilt_y_rad: The plane's normal as turns [rad] about the reference's
+            in-plane x and y axes (right-handed): ``n = Rx(tilt_x) Ry(tilt_y) z``, that is
+            ``(sin ty, -sin tx cos ty, cos tx cos ty)`` in the reference frame.
+    """
+
+    height_m: float
+    tilt_rad: float
+    tilt_x_rad: float
+    tilt_y_rad: float
+
+
+def plane_offset(reference: Board, plane: Board) -> PlaneOffset:
+    """``plane``'s height and tilt relative to ``reference`` (:class:`PlaneOffset`).
+
+    Raises:
+        QpwipeValueError: the plane is parallel to the reference's normal (no height).
+    """
+    n_ref, n = reference.normal, plane.normal
+    along = float(n @ n_ref)
+    if abs(along) < 1e-9:
+        raise QpwipeValueError("plane_offset: the plane contains the reference's normal")
+    height = float(n @ (plane.point - reference.point)) / along
+    local = reference.R.T @ n
+    tilt = math.acos(min(1.0, max(-1.0, along)))
+    tilt_y = math.asin(min(1.0, max(-1.0, float(local[0]))))
+    tilt_x = math.atan2(-float(local[1]), float(local[2]))
+    return PlaneOffset(height, tilt, tilt_x, tilt_y)
+
+
+def board_moved_to(told: Board, surface: Board, path: ArcLengthPath) -> ArcLengthPath:
+    """``path`` (base frame, on ``told``) carried by the rigid motion that takes ``told``'s
+    frame onto ``surface``'s: ``p -> o_s + R_s R_t^T (p - o_t)``. The arc length, and so any
+    time law over it, is unchanged.
+
+    The result is a :class:`BoardPath` whose "board" is that rigid motion: the rotation
+    ``R_s R_t^T`` and the origin ``o_s - R_s R_t^T o_t``.
+    """
+    R = surface.R @ told.R.T
+    origin = surface.point - R @ told.point
+    return BoardPath(_board_of(origin, R), path)
 
 
 @compiled(void(R2, R1, R1, R1, R1, F1, F1, F1))
