@@ -5,10 +5,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from qpwipe._validation import finite_vector, nonnegative_float, positive_float
+from qpwipe._validation import finite_float, finite_vector, nonnegative_float, positive_float
 from qpwipe.errors import QpwipeValueError
 
-__all__ = ["WipingConfig"]
+__all__ = ["MAX_PROBE_POINTS", "WipingConfig"]
+
+MAX_PROBE_POINTS = 8
+"""The most touches :attr:`WipingConfig.probe_points` allows (each costs about 2.5 s)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,6 +40,17 @@ class WipingConfig:
         retract_distance_m, retract_speed_m_s: lift along the normal [m, m/s].
         release_threshold_n: The tool counts as free below this force [N].
         done_hold_s: Time held at home before the task reports completion [s].
+        probe_points: Touches of the board before the stroke, to find its plane where the
+            board told to the behaviour is only roughly where it is (0: trust the told board,
+            no probes; else at least 3). :mod:`qpwipe.behaviours.probing` says how they are
+            placed and why.
+        probe_speed_m_s: Speed of a probe's descent toward the board [m/s].
+        probe_clearance_m: Height [m] kept above the highest the board can be between two
+            probes (and above the estimated plane at the stroke's start), on top of the tilt
+            allowance.
+        probe_max_tilt_rad: The largest tilt [rad] of the real board from the told one the
+            probing is planned for: the moves between probes rise with it, and an estimate
+            tilted more is a fault.
     """
 
     circle_center: tuple[float, float, float] = (0.5, 0.0, 0.02)
@@ -56,6 +70,10 @@ class WipingConfig:
     retract_speed_m_s: float = 0.05
     release_threshold_n: float = 1.0
     done_hold_s: float = 0.5
+    probe_points: int = 3
+    probe_speed_m_s: float = 0.03
+    probe_clearance_m: float = 0.005
+    probe_max_tilt_rad: float = 0.1396  # 8 deg: 5 deg about both x and y is 7.1 deg
 
     def __post_init__(self) -> None:
         finite_vector("circle_center", self.circle_center, 3)
@@ -63,13 +81,24 @@ class WipingConfig:
             "radius_m", "lap_duration_s", "hover_height_m", "approach_velocity_m_s",
             "approach_acceleration_m_s2", "descend_speed_m_s", "descend_depth_m",
             "contact_threshold_n", "wipe_force_n", "force_ramp_s", "retract_distance_m",
-            "retract_speed_m_s",
+            "retract_speed_m_s", "probe_speed_m_s", "probe_clearance_m",
         ):
             positive_float(name, getattr(self, name))
         for name in ("contact_lost_threshold_n", "release_threshold_n", "done_hold_s"):
             nonnegative_float(name, getattr(self, name))
         if not isinstance(self.laps, int) or isinstance(self.laps, bool) or self.laps < 1:
             raise QpwipeValueError(f"laps must be an integer >= 1, got {self.laps!r}")
+        if (not isinstance(self.probe_points, int) or isinstance(self.probe_points, bool)
+                or self.probe_points not in (0, *range(3, MAX_PROBE_POINTS + 1))):
+            raise QpwipeValueError(
+                f"probe_points must be 0 (trust the told board) or an integer in [3, "
+                f"{MAX_PROBE_POINTS}], got {self.probe_points!r}"
+            )
+        tilt = finite_float("probe_max_tilt_rad", self.probe_max_tilt_rad)
+        if not 0.0 < tilt < 0.5:
+            raise QpwipeValueError(
+                f"probe_max_tilt_rad must be in (0, 0.5) rad, got {self.probe_max_tilt_rad!r}"
+            )
         if self.contact_lost_threshold_n >= self.wipe_force_n:
             raise QpwipeValueError(
                 f"contact_lost_threshold_n ({self.contact_lost_threshold_n} N) must be below "

@@ -6,7 +6,15 @@ along any path on the board with any force profile.
 
 ``APPROACH``
     a :class:`~qpwipe.behaviours.phases.PoseSegment` from the tool's pose to
-    ``hover_height_m`` above the path's start point;
+    ``hover_height_m`` above the path's start point (above the first probe's point with
+    ``probe_points``);
+``PROBE``
+    with ``probe_points`` (the default), touches of the board at a few points of the path
+    (:class:`~qpwipe.behaviours.probing.BoardProbing`), the plane fitted to them, and, while
+    the last probe lifts off, the stroke planned again on that plane, one piece a cycle
+    (:meth:`WipingBehaviour._plan_on_estimate`); then a move to ``probe_clearance_m`` above
+    the path's start on the estimated plane, the pad turned parallel to it. From then on the
+    board is the estimate (:attr:`WipingBehaviour.surface`);
 ``DESCEND``
     along the board normal, slowly, until the pressing force exceeds ``contact_threshold_n``
     (the seed's 5 N; a :class:`~qpwipe.behaviours.phases.Descent`); the force task takes
@@ -22,13 +30,17 @@ along any path on the board with any force profile.
     a move home; then ``DONE`` (holding).
 ``FAULT``
     on a solver failure, a guard's reason (a joint beyond its limit), a state the controller
-    rejects, or no contact where the board should be: the safe hold torque from then on, with
+    rejects, no contact where the board should be (a descent or a probe past it), or a probed
+    plane tilted more than ``probe_max_tilt_rad``: the safe hold torque from then on, with
     the reason recorded.
 
 Every motion after the approach is planned when the behaviour is built, and the contact switch
 is checked then; a transition only starts the next motion (``start_at``) and flips the switch:
 planning on the transition's cycle cost 0.35-4.9 ms in the paced loop, with the planning code
-cold after seconds unused (docs/benchmarks.md, "The transitions").
+cold after seconds unused (docs/benchmarks.md, "The transitions"). The one exception is the
+stroke on a probed plane, which cannot be known before: it is planned during the last probe's
+lift, a piece a cycle, off any transition, and the time of each piece is kept
+(:attr:`WipingBehaviour.planning_us`).
 
 The descent, stroke and lift-off of one path make a
 :class:`~qpwipe.behaviours.phases.ContactPass`; the behaviour holds a tuple of them
@@ -41,30 +53,29 @@ Everything is in the base frame, in m, s, N, rad.
 from __future__ import annotations
 
 import enum
+import time
+from collections.abc import Iterator
 from typing import Literal, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from qpwipe.behaviours.base import Guard
-from qpwipe.behaviours.board import Board, check_on_board, path_in_base
+from qpwipe.behaviours.board import Board, check_on_board
 from qpwipe.behaviours.config import WipingConfig
 from qpwipe.behaviours.guards import LimitGuard
 from qpwipe.behaviours.phases import (
-    ContactPass,
-    ContactRamp,
     ContactWatch,
     Descent,
     ForceProfile,
     LiftOff,
     PoseSegment,
-    Stroke,
-    lap_time_law,
-    wipe_orientation,
 )
+from qpwipe.behaviours.plan import WipePlan, WipePlanner
+from qpwipe.behaviours.probing import BoardEstimate, BoardProbing, choose_probe_points
 from qpwipe.behaviours.sinks import DrivenController, make_sink
 from qpwipe.errors import InvalidStateError
-from qpwipe.motion.paths import ArcLengthPath, CircularPath
+from qpwipe.motion.paths import ArcLengthPath
 from qpwipe.motion.profiles import TimeLaw
 from qpwipe.robot.state import RobotState
 
@@ -83,12 +94,13 @@ class Phase(enum.IntEnum):
     """Phases of the wiping task, in the order they normally happen."""
 
     APPROACH = 0
-    DESCEND = 1
-    WIPE = 2
-    RETRACT = 3
-    RETURN = 4
-    DONE = 5
-    FAULT = 6
+    PROBE = 1
+    DESCEND = 2
+    WIPE = 3
+    RETRACT = 4
+    RETURN = 5
+    DONE = 6
+    FAULT = 7
 
 
 _WIPE = Phase.WIPE
@@ -102,7 +114,9 @@ class WipingBehaviour:
     Args:
         controller: The QP :class:`~qpwipe.control.controller.Controller` or the impedance
             baseline (:class:`~qpwipe.baselines.impedance.ImpedanceController`).
-        board: The board's surface (:class:`Board` default: horizontal at z = 0.02 m).
+        board: The board's surface as told (:class:`Board` default: horizontal at
+            z = 0.02 m); with ``config.probe_points`` the behaviour finds the real one by touch
+            and wipes on it.
         config: Task parameters.
         path: The path to wipe along, any :class:`~qpwipe.motion.trajectory.ArcLengthPath`
             on the board (within :data:`~qpwipe.behaviours.board.PATH_PLANE_TOLERANCE_M`
@@ -128,12 +142,21 @@ class WipingBehaviour:
         path: The path in the base frame; ``time_law`` its time law; ``force_profile``.
         passes: The planned :class:`~qpwipe.behaviours.phases.ContactPass` of each path.
         guards: The :class:`~qpwipe.behaviours.base.Guard` checked every cycle.
-        desired_force_n, measured_force_n: This cycle's pressing forces [N].
+        desired_force_n, measured_force_n: This cycle's pressing forces [N] (along
+            :attr:`normal`).
         touch_point, hover_point: Where the path starts and the approach ends [m].
+        surface: The board the stroke is planned on: ``board`` until the probes found it,
+            the estimate (``board_estimate.board``) from then on; ``normal``, ``board_R`` and
+            ``wipe_rotation`` are its normal, frame and the pad's orientation on it.
+        probing: The :class:`~qpwipe.behaviours.probing.BoardProbing` (None without probes).
+        board_estimate: What the probes found
+            (:class:`~qpwipe.behaviours.probing.BoardEstimate`; None until then).
+        planning_us: The time [µs] of each piece of planning the stroke on the estimate.
 
     Raises:
         QpwipeValueError: a board rotation that is not a rotation, an unsupported controller,
-            or a path, time law or force profile that is not one (or a path off the board).
+            or a path, time law or force profile that is not one (or a path off the board, or
+            one too narrow to probe: :func:`~qpwipe.behaviours.probing.choose_probe_points`).
     """
 
     def __init__(
@@ -161,19 +184,6 @@ class WipingBehaviour:
         home = robot.tool_pose(robot.q_home)
         self.home_position = home.translation.copy()
         self.home_rotation = home.rotation.copy()
-        n = self.board.normal
-        self.normal = n
-        self.board_R = self.board.R
-        self.wipe_rotation = wipe_orientation(self.home_rotation, n)
-        if path is None:
-            centre = self.board.project(np.asarray(cfg.circle_center, dtype=float))
-            self.path: ArcLengthPath = CircularPath(centre, cfg.radius_m, normal=n)
-        else:
-            self.path = path_in_base(self.board, path, path_frame)
-        self.time_law = (lap_time_law(self.path, cfg.laps, cfg.lap_duration_s)
-                         if time_law is None else time_law)
-        self.force_profile = (ContactRamp(cfg.wipe_force_n, cfg.force_ramp_s)
-                              if force_profile is None else force_profile)
         self.phase = Phase.APPROACH
         self.phase_starts: dict[str, float] = {}
         self.fault_reason: str | None = None
@@ -189,18 +199,27 @@ class WipingBehaviour:
         self._guard_checks = tuple(guard.check for guard in self.guards)
         self._watch = ContactWatch(cfg.contact_lost_threshold_n, self.events)
         # every motion after the approach planned here, once (the module docstring says why)
-        self.passes: tuple[ContactPass, ...] = (
-            self._plan_pass(self.path, self.time_law, self.force_profile),
-        )
+        self.planner = WipePlanner(self.sink, self.board, cfg, path, path_frame, time_law,
+                                   force_profile, self._watch, self.events, self.home_position,
+                                   self.home_rotation)
+        self.time_law, self.force_profile = self.planner.time_law, self.planner.force_profile
+        self._use(self.planner.plan(self.board, cfg.hover_height_m))
         for planned in self.passes:
             check_on_board(self.board, planned.stroke.path, planned.stroke.time_law)
-        self._pass = self.passes[0]
-        self.touch_point = self._pass.stroke.start_point
         self.hover_point = self._pass.descent.hover_point
-        self._return = PoseSegment(
-            self.passes[-1].lift_off.end_point, self.home_position, self.wipe_rotation,
-            self.home_rotation, cfg.approach_velocity_m_s, cfg.approach_acceleration_m_s2, 0.0,
-        )
+        self.probing: BoardProbing | None = None
+        self.board_estimate: BoardEstimate | None = None
+        self.planning_us: list[float] = []
+        if cfg.probe_points:
+            points = choose_probe_points(self.path, self.time_law, cfg.probe_points)
+            self.probing = BoardProbing(self.sink, self.board, points, self.wipe_rotation, cfg,
+                                        self.events)
+            self.hover_point = self.probing.hover_point
+        self._replan: Iterator[None] | None = None
+        self._replanned = False
+        self._to_stroke: PoseSegment | None = None
+        self._to_stroke_started = False
+        self._now = 0.0
         self._approach: PoseSegment | None = None
         self._t0 = 0.0
         self._started = False
@@ -208,18 +227,51 @@ class WipingBehaviour:
         """The joint positions [rad] the warm-up planned the approach from, and that plan."""
 
     # ---------------------------------------------------------------- planning
-    def _plan_pass(self, path: ArcLengthPath, time_law: TimeLaw,
-                   force_profile: ForceProfile) -> ContactPass:
-        """Descent to the path's start, the stroke along it, the lift-off at its end."""
-        cfg, n, R, sink = self.config, self.normal, self.wipe_rotation, self.sink
-        stroke = Stroke(sink, path, time_law, force_profile, R, cfg.force_ramp_s, self._watch)
-        hover = stroke.start_point + cfg.hover_height_m * n
-        descent = Descent(sink.reference, hover, n, R, cfg.hover_height_m + cfg.descend_depth_m,
-                          cfg.descend_speed_m_s, cfg.contact_threshold_n)
-        lift_off = LiftOff(sink, stroke.end_point, n, R, cfg.retract_distance_m,
-                           cfg.retract_speed_m_s, cfg.force_ramp_s, cfg.release_threshold_n,
-                           self.events)
-        return ContactPass(descent, stroke, lift_off)
+    def _use(self, plan: WipePlan) -> None:
+        """Make ``plan`` the task's: its board, path, pad orientation, passes, move home."""
+        self.surface, self.path, self.wipe_rotation = plan.surface, plan.path, plan.wipe_rotation
+        self.normal, self.board_R = plan.surface.normal, plan.surface.R
+        self.passes = plan.passes
+        self._pass = plan.passes[0]
+        self._return = plan.back
+        self.touch_point = self._pass.stroke.start_point
+
+    def _plan_on_estimate(self) -> Iterator[None]:
+        """The task planned again on the probed plane, a piece per ``next`` (a cycle of the
+        last probe's lift; the module docstring says why): the estimate, the contact switch,
+        the :class:`~qpwipe.behaviours.plan.WipePlanner` pieces, the move to the stroke's
+        start; then the plan is the task's. Each piece's time goes to :attr:`planning_us`.
+        An estimate :meth:`~qpwipe.behaviours.probing.BoardEstimate.refusal` refuses is a
+        fault."""
+        cfg, clock, times = self.config, time.perf_counter, self.planning_us
+        probing = self._require(self.probing)
+        start = clock()
+        estimate = probing.estimate(self.sink.robot.pad.radius_m)
+        refusal = estimate.refusal(cfg.probe_max_tilt_rad)
+        if refusal is not None:
+            self._fault(self._now, refusal)
+            return
+        self.events.append((self._now, estimate.describe()))
+        times.append((clock() - start) * 1e6)
+        yield
+        start = clock()
+        self.sink.use_board(estimate.board.R)
+        times.append((clock() - start) * 1e6)
+        yield
+        plan = None
+        for piece in self.planner.pieces(estimate.board, cfg.probe_clearance_m, times):
+            plan = piece
+            yield
+        start = clock()
+        plan = self._require(plan)
+        hover = plan.passes[0].descent.hover_point
+        self._to_stroke = PoseSegment(probing.end_point, hover, self.wipe_rotation,
+                                      plan.wipe_rotation, cfg.approach_velocity_m_s,
+                                      cfg.approach_acceleration_m_s2, 0.0)
+        self.board_estimate = estimate
+        self._use(plan)  # from here on the board is the estimate
+        self._replanned = True
+        times.append((clock() - start) * 1e6)
 
     # ---------------------------------------------------------------- helpers
     @property
@@ -352,8 +404,15 @@ class WipingBehaviour:
             approach = self._require(self._approach)
             approach.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
             if t >= approach.t_end:
-                self._enter(Phase.DESCEND, t)
-                self._pass.descent.start_at(t)
+                if self.probing is not None:
+                    self._enter(Phase.PROBE, t)
+                    self.probing.start_at(t)
+                else:
+                    self._enter(Phase.DESCEND, t)
+                    self._pass.descent.start_at(t)
+            return
+        if phase is Phase.PROBE:
+            self._probe(t)
             return
         if phase is Phase.DESCEND:
             status = self._pass.descent.step(t, self.measured_force_n)
@@ -388,6 +447,37 @@ class WipingBehaviour:
             if t >= self._t0 + self.config.done_hold_s:
                 self.done = True
 
+    def _probe(self, t: float) -> None:
+        """One PROBE cycle at ``t`` [s]: the probes; once every probe has touched, a piece of
+        the stroke's planning per cycle while the last one lifts; then the move to the
+        stroke's start, and DESCEND."""
+        if self._to_stroke_started:
+            move = self._require(self._to_stroke)
+            move.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
+            if t >= move.t_end:
+                self._enter(Phase.DESCEND, t)
+                self._pass.descent.start_at(t)
+            return
+        probing = self._require(self.probing)
+        status = probing.step(t, self.measured_force_n)
+        if status == BoardProbing.MISSED:
+            self._fault(t, f"no contact: probe {probing.count + 1} descended past where the "
+                           f"board can be without reaching {self.config.contact_threshold_n} N")
+            return
+        if probing.count == len(probing.points) and not self._replanned:
+            if self._replan is None:  # the last touch's cycle: a generator, nothing run yet
+                self._replan = self._plan_on_estimate()
+            else:
+                self._now = t
+                next(self._replan, None)
+                if self.phase is _FAULT:
+                    return
+        if status == BoardProbing.LIFTED and self._replanned:
+            move = self._require(self._to_stroke)
+            move.start_at(t)
+            move.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
+            self._to_stroke_started = True
+
     def _wipe(self, t: float) -> None:
         """One WIPE cycle at time ``t`` [s]: the stroke (force, path, contact watch) and the
         end of the phase."""
@@ -415,5 +505,11 @@ class WipingBehaviour:
                   + self._return.profile.t_f)
         descend = (cfg.hover_height_m + cfg.descend_depth_m) / cfg.descend_speed_m_s + 1.0
         retract = cfg.retract_distance_m / cfg.retract_speed_m_s + 1.0
+        probing = 0.0
+        if self.probing is not None:  # the probes, the move to the stroke (a turn of at most
+            # 0.5 rad: 1.5 s), its short descent
+            probing = (self.probing.expected_duration_s + 1.5
+                       + (cfg.probe_clearance_m + cfg.descend_depth_m) / cfg.descend_speed_m_s
+                       + 1.0)
         return (travel + descend + 2 * cfg.force_ramp_s + float(self.time_law.t_f) + retract
-                + cfg.done_hold_s + 2.0)
+                + cfg.done_hold_s + 2.0 + probing)
