@@ -4,11 +4,12 @@ Sections and the dataclass each one fills:
 
 =================  ====================================================================
 ``[task]``         :class:`qpwipe.behaviours.wiping.WipingConfig` (path, speeds, thresholds, force)
+``[board]``        :class:`BoardConfig` (where the robot is told the board is)
 ``[controller]``   :class:`qpwipe.control.controller.ControllerConfig` (gains, weights, margins)
 ``[solver]``       :class:`qpwipe.control.solver.SolverSettings` (proxsuite settings)
 ``[impedance]``    :class:`qpwipe.baselines.impedance.ImpedanceConfig` (the baseline's gains)
-``[scene]``        :class:`qpwipe.backends.mujoco.config.SceneConfig` (board, contact, damping,
-substeps)
+``[scene]``        :class:`qpwipe.backends.mujoco.config.SceneConfig` (where the board really is
+                   in the simulation, contact, damping, substeps)
 ``[pad]``          :class:`qpwipe.robot.model.PadGeometry` (shared by the controller and the sim)
 ``[perturbation]`` :class:`qpwipe.backends.mujoco.config.Perturbation` (sim robot against the model)
 ``[sensor]``       :class:`qpwipe.backends.mujoco.config.ForceSensorConfig` (f_ext noise, filter)
@@ -20,6 +21,13 @@ substeps)
 
 ``qpwipe wipe --print-config`` prints the default file. An unknown section or key, or a bad
 value, raises :class:`~qpwipe.errors.ConfigError` naming ``section.key``.
+
+The board appears twice. ``[board]`` (``center``, ``rotation``) is what the robot is told,
+the only thing a user of a real arm can give, and roughly; ``[scene]`` ``board_center`` and
+``board_rotation`` are where the simulated board really is. A file that leaves those two out of
+``[scene]`` puts the simulated board where ``[board]`` says; setting them apart makes a board
+that is not where the robot was told, which the wiping behaviour finds by touch
+(``[task] probe_points``).
 """
 
 from __future__ import annotations
@@ -33,8 +41,10 @@ from typing import Any
 
 import numpy as np
 
+from qpwipe._validation import finite_matrix, finite_vector
 from qpwipe.backends.mujoco.config import ForceSensorConfig, Perturbation, SceneConfig
 from qpwipe.baselines.impedance import ImpedanceConfig
+from qpwipe.behaviours.board import Board
 from qpwipe.behaviours.wiping import WipingConfig
 from qpwipe.control.controller import ControllerConfig
 from qpwipe.control.solver import SolverSettings
@@ -86,6 +96,44 @@ class RunConfig:
             raise QpwipeValueError(f"max_duration_s must be >= 0, got {self.max_duration_s!r}")
         if self.wait not in WAIT_MODES:
             raise QpwipeValueError(f"wait must be one of {WAIT_MODES}, got {self.wait!r}")
+
+
+_IDENTITY3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+@dataclass(frozen=True, slots=True)
+class BoardConfig:
+    """The board as the robot is told it (``[board]``): all a user of a real arm can give,
+    measured roughly. The wiping behaviour plans its approach and its probes on it, and finds
+    the real board by touch (``[task] probe_points``).
+
+    Attributes:
+        center: The centre of the board's writing surface [m], base frame.
+        rotation: The board's axes in the base frame (columns: in-plane x, in-plane y, the
+            outward normal), a proper rotation matrix given by its rows (re-orthonormalised).
+    """
+
+    center: tuple[float, float, float] = (0.5, 0.0, 0.02)
+    rotation: tuple[tuple[float, ...], ...] = _IDENTITY3
+
+    def __post_init__(self) -> None:
+        center = finite_vector("center", self.center, 3)
+        R = finite_matrix("rotation", self.rotation, (3, 3))
+        if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0.0:
+            raise QpwipeValueError(
+                "rotation must be a proper rotation matrix (orthonormal, det +1), given by its "
+                f"rows, got {R.tolist()}"
+            )
+        if not np.allclose(R.T @ R, np.eye(3), rtol=0.0, atol=1e-14):
+            U, _, Vt = np.linalg.svd(R)  # re-orthonormalised once: a round trip keeps it
+            R = U @ Vt
+        object.__setattr__(self, "center", tuple(float(v) for v in center))
+        object.__setattr__(self, "rotation", tuple(tuple(float(v) for v in row) for row in R))
+
+    def board(self) -> Board:
+        """The :class:`~qpwipe.behaviours.board.Board` the behaviour is given."""
+        c = self.center
+        return Board((c[0], c[1], c[2]), self.rotation)
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,6 +189,7 @@ class Scenario:
     """A whole run's settings (see the module docstring for the sections)."""
 
     task: WipingConfig = field(default_factory=WipingConfig)
+    board: BoardConfig = field(default_factory=BoardConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     impedance: ImpedanceConfig = field(default_factory=lambda: ImpedanceConfig(
         translational_stiffness=250.0))
@@ -161,6 +210,7 @@ class Scenario:
 
 _SECTIONS: dict[str, type] = {
     "task": WipingConfig,
+    "board": BoardConfig,
     "controller": ControllerConfig,
     "solver": SolverSettings,
     "impedance": ImpedanceConfig,
@@ -229,11 +279,16 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     perturbation = _build("perturbation", get("perturbation"))
     impedance_values = get("impedance")
     impedance_values.setdefault("translational_stiffness", 250.0)
+    board = _build("board", get("board"))
+    scene_values = get("scene")  # the simulated board is where told unless set apart
+    scene_values.setdefault("board_center", board.center)
+    scene_values.setdefault("board_rotation", board.rotation)
     scenario = Scenario(
         task=_build("task", get("task")),
+        board=board,
         controller=_build("controller", get("controller"), {"solver": solver}),
         impedance=_build("impedance", impedance_values),
-        scene=_build("scene", get("scene"), {"pad": pad, "perturbation": perturbation}),
+        scene=_build("scene", scene_values, {"pad": pad, "perturbation": perturbation}),
         sensor=_build("sensor", get("sensor")),
         run=_build("run", get("run")),
         realtime=_build("realtime", get("realtime")),
@@ -265,20 +320,20 @@ def check_feasibility(scenario: Scenario) -> None:
     * the wiping force must be below the controller's ``max_force_n``;
     * at the touch point, pressing with ``wipe_force_n`` along the board normal must fit in the
       torque limits with gravity (``|g + J^T f| <= 0.9 tau_max``);
-    * the circle must lie on the board.
+    * the circle must lie on the board (the told one, of ``[scene] board_size``).
 
     Raises:
         ConfigError: naming the key (``task.wipe_force_n``, ``task.radius_m``...).
     """
-    task, scene = scenario.task, scenario.scene
+    task, scene, told = scenario.task, scenario.scene, scenario.board
     if task.wipe_force_n > scenario.controller.max_force_n:
         raise ConfigError(
             f"task.wipe_force_n = {task.wipe_force_n} N exceeds controller.max_force_n = "
             f"{scenario.controller.max_force_n} N"
         )
-    R = np.array(scene.board_rotation, dtype=float)
+    R = np.array(told.rotation, dtype=float)
     n = R[:, 2]
-    board_c = np.array(scene.board_center, dtype=float)
+    board_c = np.array(told.center, dtype=float)
     centre = np.array(task.circle_center, dtype=float)
     centre = centre - float(n @ (centre - board_c)) * n
     local = R.T @ (centre - board_c)
@@ -336,6 +391,7 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, dict[str, Any]]:
         "run": table(scenario.run, "run"),
         "realtime": table(scenario.realtime, "realtime"),
         "task": table(scenario.task, "task"),
+        "board": table(scenario.board, "board"),
         "controller": table(scenario.controller, "controller"),
         "solver": table(scenario.controller.solver, "solver"),
         "impedance": table(scenario.impedance, "impedance"),

@@ -33,8 +33,9 @@ the desired point: along the path (``e_t``, > 0 when the tool trails the referen
     frequency [Hz] of the largest spectral line above the cut-off;
 ``approach_overshoot_mm``, ``approach_peak_s``
     the step response at the end of the approach: the largest in-plane excursion of the tool
-    past the hover point along the approach direction during DESCEND (the in-plane reference
-    is at rest there) [mm], and when it peaks after the reference stopped [s];
+    past the hover point along the approach direction during the descent that follows, until
+    it touches (DESCEND, or the first probe's descent in PROBE: the in-plane reference is at
+    rest there) [mm], and when it peaks after the reference stopped [s];
 ``filter_lag_mm``, ``deflection_lag_mm``
     (impedance runs) the lag split in two: reference to the controller's filtered equilibrium
     (franka_ros' 0.005-per-cycle target filter, reconstructed from the log exactly as the
@@ -158,13 +159,20 @@ def approach_overshoot(trace: dict[str, Any]) -> dict[str, float | None]:
 
     out: dict[str, float | None] = {"approach_overshoot_mm": None, "approach_peak_s": None}
     phase = np.asarray(trace["phase"])
-    desc = np.flatnonzero(phase == int(Phase.DESCEND))
-    if len(desc) < 2:
+    after = np.flatnonzero(phase != int(Phase.APPROACH))
+    if len(after) < 2:
         return out
     t = np.asarray(trace["t"], dtype=float)
     p_des, p_act = np.asarray(trace["p_des"]), np.asarray(trace["p_act"])
     n = np.asarray(trace["normal"], dtype=float)
-    hover = p_des[desc[0]]
+    first = int(after[0])
+    hover = p_des[first]
+    # the descent after the approach, in its phase, until the touch (1 N)
+    touched = np.asarray(trace["f_meas"], dtype=float)[first:] > 1.0
+    ends = np.flatnonzero(touched | (phase[first:] != phase[first]))
+    desc = np.arange(first, first + (int(ends[0]) if len(ends) else len(touched)))
+    if len(desc) < 2 or phase[first] not in (int(Phase.PROBE), int(Phase.DESCEND)):
+        return out
     u = hover - p_act[0]
     u = u - float(u @ n) * n
     length = float(np.linalg.norm(u))

@@ -7,7 +7,10 @@ logs every cycle (:class:`~qpwipe.apps.wipe.log.WipeLog`) and writes into the ou
 
 * ``log.npz``: every cycle's time, phase, q, dq, tau, tool position desired and actual, force
   desired and measured, solver status and solve time; the board's pose (``board_center`` [m]
-  and ``board_rotation``, base frame); with a simulator's ink, each inked cell's centre
+  and ``board_rotation``, base frame: the simulator's own board, the told one on a robot), the
+  told board's (``told_board_center``, ``told_board_rotation``) and, after probing, the
+  estimated board's (``estimated_board_center``, ``estimated_board_rotation``); with a
+  simulator's ink, each inked cell's centre
   (``ink_cells_xy`` [m], board frame), side (``ink_cell_m``) and first-wiped time
   (``ink_wiped_t`` [s], NaN for never), so a renderer needs no simulator to draw the ink;
 * ``metrics.json``: the figures of merit (see :func:`~qpwipe.apps.wipe.metrics.compute_metrics`);
@@ -35,7 +38,7 @@ import numpy as np
 from qpwipe.apps.files import atomic_write, write_json, write_npz
 from qpwipe.apps.scenario import Scenario, scenario_to_toml
 from qpwipe.apps.wipe.log import WipeLog
-from qpwipe.apps.wipe.metrics import check_targets, compute_metrics
+from qpwipe.apps.wipe.metrics import board_estimate_metrics, check_targets, compute_metrics
 from qpwipe.backends.base import Backend
 from qpwipe.baselines.impedance import ImpedanceController
 from qpwipe.behaviours.wiping import Board, Phase, WipingBehaviour
@@ -91,15 +94,16 @@ def make_controller(scenario: Scenario, robot: RobotModel) -> Controller | Imped
     return Controller(robot, scenario.controller)
 
 
-def _board_from(backend: Backend, scenario: Scenario) -> Board:
+def true_board(backend: Backend | None) -> Board | None:
+    """Where the board really is: a simulator's own board (``board_surface_point``,
+    ``board_rotation``), None for a robot, which does not know."""
     point = getattr(backend, "board_surface_point", None)
     rotation = getattr(backend, "board_rotation", None)
-    if point is not None and rotation is not None:
-        p = np.asarray(point, dtype=float)
-        return Board((float(p[0]), float(p[1]), float(p[2])),
-                     tuple(tuple(r) for r in np.asarray(rotation).tolist()))
-    c = scenario.scene.board_center
-    return Board((c[0], c[1], c[2]), tuple(scenario.scene.board_rotation))
+    if point is None or rotation is None:
+        return None
+    p = np.asarray(point, dtype=float)
+    return Board((float(p[0]), float(p[1]), float(p[2])),
+                 tuple(tuple(float(v) for v in r) for r in np.asarray(rotation).tolist()))
 
 
 def run_wipe(
@@ -140,8 +144,10 @@ def run_wipe(
     report: LoopReport | None = None
     interrupted: str | None = None
     try:
-        board = _board_from(backend, scenario)
-        behaviour = WipingBehaviour(controller, board, scenario.task)
+        # the behaviour gets the board it is told about; the simulator's own is only for the
+        # figures of merit
+        real = true_board(backend)
+        behaviour = WipingBehaviour(controller, scenario.board.board(), scenario.task)
         limit_s = scenario.run.max_duration_s or behaviour.expected_duration_s
         capacity = math.ceil(limit_s / backend.period_s) + 10
         log = WipeLog(capacity, behaviour)
@@ -189,7 +195,9 @@ def run_wipe(
             interrupted = f"{type(exc).__name__}: {exc}"
             raise
         finally:
-            metrics = compute_metrics(log, behaviour, robot, backend.period_s)
+            metrics = compute_metrics(log, behaviour, robot, backend.period_s,
+                                      board_normal=None if real is None else real.normal)
+            metrics["board_estimate"] = board_estimate_metrics(behaviour, real)
             if log.has_coverage:
                 # the board after the last step: the log's rows hold the state each command
                 # answered, before its step
@@ -236,9 +244,15 @@ def write_outputs(out: Path, scenario: Scenario, log: WipeLog, metrics: dict[str
     arrays = log.arrays()
     arrays["phase_names"] = np.array([p.name for p in Phase])
     arrays["status_names"] = np.array([s.value for s in SolveStatus])
-    board = log.behaviour.board
+    behaviour = log.behaviour
+    board = true_board(backend) or behaviour.board  # the ink's board in a simulation
     arrays["board_center"] = board.point
     arrays["board_rotation"] = board.R
+    arrays["told_board_center"] = behaviour.board.point
+    arrays["told_board_rotation"] = behaviour.board.R
+    if behaviour.board_estimate is not None:
+        arrays["estimated_board_center"] = behaviour.board_estimate.board.point
+        arrays["estimated_board_rotation"] = behaviour.board_estimate.board.R
     ink = getattr(backend, "ink", None)
     if ink is not None:
         arrays["ink_cells_xy"] = ink.cell_centers()

@@ -6,29 +6,34 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from qpwipe.apps.wipe.log import WipeLog
+from qpwipe.behaviours.board import Board, PlaneOffset, plane_offset
 from qpwipe.behaviours.wiping import Phase, WipingBehaviour
 from qpwipe.robot.model import RobotModel
 
 
 def compute_metrics(
-    log: WipeLog, behaviour: WipingBehaviour, robot: RobotModel, dt: float = 1e-3
+    log: WipeLog, behaviour: WipingBehaviour, robot: RobotModel, dt: float = 1e-3,
+    board_normal: NDArray[np.float64] | None = None,
 ) -> dict[str, Any]:
     """The run's figures of merit, computed from the log (independently of the controller).
 
-    Keys: ``tracking_rms_mm`` and ``tracking_max_mm`` (in-plane tool position error during
-    WIPE), ``force_rms_error_n`` and ``force_max_n`` (during WIPE), ``force_mean_n``,
-    ``force_std_n``, ``contact_lost_ms``, ``approach_peak_force_n`` (the largest force before
-    the circle starts), ``coverage``, ``limit_violations`` (cycles with any joint position,
-    velocity, torque or torque-rate limit exceeded), ``solver_failures``, ``sim_time_s``,
-    ``phases`` (start time of each), ``completed``, ``fault_reason``.
+    Keys: ``tracking_rms_mm`` and ``tracking_max_mm`` (tool position error during WIPE in the
+    plane of the board of normal ``board_normal``, the real board's in a simulation; None:
+    the board the behaviour wiped, ``behaviour.surface``), ``force_rms_error_n`` and
+    ``force_max_n`` (during WIPE), ``force_mean_n``, ``force_std_n``, ``contact_lost_ms``,
+    ``approach_peak_force_n`` (the largest force before the circle starts), ``coverage``,
+    ``limit_violations`` (cycles with any joint position, velocity, torque or torque-rate limit
+    exceeded), ``solver_failures``, ``sim_time_s``, ``phases`` (start time of each),
+    ``completed``, ``fault_reason``.
     """
     a = log.arrays()
     n = len(a["t"])
     lim = robot.limits
     wipe = a["phase"] == int(Phase.WIPE)
-    normal = behaviour.normal
+    normal = behaviour.normal if board_normal is None else np.asarray(board_normal, dtype=float)
     err = a["p_des"] - a["p_act"]
     in_plane = err - np.outer(err @ normal, normal)
     e_norm = np.linalg.norm(in_plane, axis=1)
@@ -80,6 +85,48 @@ def compute_metrics(
     return metrics
 
 
+def _offset_figures(offset: PlaneOffset) -> dict[str, float]:
+    return {"height_mm": offset.height_m * 1e3, "tilt_deg": math.degrees(offset.tilt_rad),
+            "tilt_x_deg": math.degrees(offset.tilt_x_rad),
+            "tilt_y_deg": math.degrees(offset.tilt_y_rad)}
+
+
+def board_estimate_metrics(behaviour: WipingBehaviour,
+                           true_board: Board | None = None) -> dict[str, Any] | None:
+    """What the probes found (None without probes, or before they all touched).
+
+    Keys: ``estimated`` (the estimated plane against the told board: ``height_mm`` along the
+    told normal through its centre, ``tilt_deg`` and its parts ``tilt_x_deg``, ``tilt_y_deg``
+    about the told in-plane axes); with ``true_board`` (a simulator's), ``true`` (the same
+    figures of the real board) and ``error`` (the estimate against the real board:
+    ``height_mm``, the difference of the heights, and ``tilt_deg``, the angle between the
+    normals), else None for both; ``probes_m`` (the pad centre at each touch, base frame),
+    ``residual_mm`` (RMS of the touches off their plane), ``rim_offset_mm`` (the pad rim's
+    correction), ``surface_point_m`` and ``normal`` of the estimate, and ``planning_us`` (each
+    piece of the stroke's planning on it).
+    """
+    estimate = behaviour.board_estimate
+    if estimate is None:
+        return None
+    told = behaviour.board
+    offset = estimate.offset
+    out: dict[str, Any] = {
+        "estimated": _offset_figures(offset), "true": None, "error": None,
+        "probes_m": estimate.contacts.tolist(), "residual_mm": estimate.residual_m * 1e3,
+        "rim_offset_mm": estimate.rim_offset_m * 1e3,
+        "surface_point_m": estimate.board.point.tolist(),
+        "normal": estimate.board.normal.tolist(),
+        "planning_us": [round(v, 1) for v in behaviour.planning_us],
+    }
+    if true_board is not None:
+        real = plane_offset(told, true_board)
+        cos = float(np.clip(estimate.board.normal @ true_board.normal, -1.0, 1.0))
+        out["true"] = _offset_figures(real)
+        out["error"] = {"height_mm": (offset.height_m - real.height_m) * 1e3,
+                        "tilt_deg": math.degrees(math.acos(cos))}
+    return out
+
+
 TARGETS = {
     "tracking_rms_mm": ("<=", 1.0),
     "tracking_max_mm": ("<=", 3.0),
@@ -128,6 +175,15 @@ def format_summary(metrics: dict[str, Any]) -> str:
     if hygiene.get("refused"):
         refused = "; ".join(f"{name}: {why}" for name, why in hygiene["refused"].items())
         lines.append(f"real-time measures refused (the run went on without them): {refused}")
+    estimate = metrics.get("board_estimate")
+    if estimate:
+        e = estimate["estimated"]
+        line = (f"board estimate: {e['height_mm']:+.2f} mm, tilted {e['tilt_deg']:.2f} deg "
+                "from the told board")
+        if estimate.get("error"):
+            err = estimate["error"]
+            line += f"; off the real one by {err['height_mm']:+.2f} mm, {err['tilt_deg']:.3f} deg"
+        lines.append(line)
     if metrics.get("fault_reason"):
         lines.append(f"fault: {metrics['fault_reason']}")
     if metrics.get("interrupted"):

@@ -17,7 +17,8 @@ from qpwipe.behaviours.wiping import Phase, WipingBehaviour
 from qpwipe.robot.limits import PANDA_LIMITS
 
 _PHASE_COLOURS = {
-    Phase.APPROACH: "#9ecae1", Phase.DESCEND: "#6baed6", Phase.WIPE: "#fdae6b",
+    Phase.APPROACH: "#9ecae1", Phase.PROBE: "#bcbddc", Phase.DESCEND: "#6baed6",
+    Phase.WIPE: "#fdae6b",
     Phase.RETRACT: "#a1d99b", Phase.RETURN: "#74c476", Phase.DONE: "#d9d9d9",
     Phase.FAULT: "#fb6a4a",
 }
@@ -71,7 +72,7 @@ def write_run_figures(
     _save(fig, paths[-1], atomic)
 
     fig, ax = plt.subplots(figsize=(7, 7))
-    R, origin = behaviour.board_R, behaviour.board.point
+    R, origin = behaviour.board_R, behaviour.surface.point  # the board wiped: probed or told
     if ink is not None:
         centres = ink.cell_centers()
         wiped = ink.wiped[ink.inked]
