@@ -30,11 +30,11 @@ def random_configuration(
 SHORT_WIPE = {
     "task": {"laps": 1, "lap_duration_s": 2.0, "force_ramp_s": 0.2, "done_hold_s": 0.1,
              "descend_speed_m_s": 0.03, "hover_height_m": 0.01, "approach_velocity_m_s": 0.5,
-             "approach_acceleration_m_s2": 2.0},
+             "approach_acceleration_m_s2": 2.0, "probe_points": 0},
     "run": {"max_duration_s": 3.0},
 }
-"""A 3 s MuJoCo run that reaches the board at 1.5 s and wipes about three quarters of the ink
-(for the renderers' tests)."""
+"""A 3 s MuJoCo run that reaches the board at 1.5 s (no probes: the board is where told) and
+wipes about three quarters of the ink (for the renderers' tests)."""
 
 
 @pytest.fixture(scope="session")

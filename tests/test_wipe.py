@@ -42,8 +42,8 @@ def test_phases_in_order_and_limits_on_every_logged_cycle(short_run) -> None:
     log = np.load(out / "log.npz")
     phase = log["phase"]
     changes = [int(p) for i, p in enumerate(phase) if i == 0 or p != phase[i - 1]]
-    assert changes == [Phase.APPROACH, Phase.DESCEND, Phase.WIPE, Phase.RETRACT, Phase.RETURN,
-                       Phase.DONE]
+    assert changes == [Phase.APPROACH, Phase.PROBE, Phase.DESCEND, Phase.WIPE, Phase.RETRACT,
+                       Phase.RETURN, Phase.DONE]
     # independent re-check of every hard limit from the saved log
     L = PANDA_LIMITS
     assert np.all(log["q"] <= L.q_max) and np.all(log["q"] >= L.q_min)

@@ -1,4 +1,8 @@
-"""The wiping state machine on a Pinocchio plant with a spring board (no simulator artefacts)."""
+"""The wiping state machine on a Pinocchio plant with a spring board (no simulator artefacts).
+
+The board here is where the behaviour is told it is, and the tests run without probes
+(``probe_points = 0``) unless they say otherwise; tests/test_board_estimate.py finds boards
+that are not where they were told."""
 
 from __future__ import annotations
 
@@ -40,6 +44,7 @@ SHORT = WipingConfig(
     done_hold_s=0.2,
     approach_velocity_m_s=0.3,
     approach_acceleration_m_s2=1.0,
+    probe_points=0,
 )
 
 
@@ -67,15 +72,18 @@ def _run(behaviour: WipingBehaviour, plant: PinocchioBackend, max_cycles: int = 
     return np.array(phases), np.array(forces), np.array(errors)
 
 
-def test_the_phases_happen_in_order_and_the_circle_is_tracked(robot) -> None:
+@pytest.mark.parametrize("probes", [0, 3])
+def test_the_phases_happen_in_order_and_the_circle_is_tracked(robot, probes) -> None:
     ctrl = Controller(robot)
     plant = PinocchioBackend(robot, environment=_board_env(), substeps=4)
-    behaviour = WipingBehaviour(ctrl, Board((0.5, 0.0, BOARD_Z)), SHORT)
-    phases, forces, errors = _run(behaviour, plant)
+    config = dataclasses.replace(SHORT, probe_points=probes)
+    behaviour = WipingBehaviour(ctrl, Board((0.5, 0.0, BOARD_Z)), config)
+    phases, forces, errors = _run(behaviour, plant, max_cycles=40_000)
     assert behaviour.done, behaviour.fault_reason
     order = [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]]
     assert order == [
         Phase.APPROACH,
+        *([Phase.PROBE] if probes else []),
         Phase.DESCEND,
         Phase.WIPE,
         Phase.RETRACT,
