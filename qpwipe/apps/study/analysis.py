@@ -167,8 +167,11 @@ def approach_overshoot(trace: dict[str, Any]) -> dict[str, float | None]:
     n = np.asarray(trace["normal"], dtype=float)
     first = int(after[0])
     hover = p_des[first]
-    # the descent after the approach, in its phase, until the touch (1 N)
-    touched = np.asarray(trace["f_meas"], dtype=float)[first:] > 1.0
+    # the descent after the approach, in its phase, until the touch (1 N; a trace without
+    # forces: the whole phase)
+    force = trace.get("f_meas")
+    touched = (np.zeros(len(phase) - first, dtype=bool) if force is None
+               else np.asarray(force, dtype=float)[first:] > 1.0)
     ends = np.flatnonzero(touched | (phase[first:] != phase[first]))
     desc = np.arange(first, first + (int(ends[0]) if len(ends) else len(touched)))
     if len(desc) < 2 or phase[first] not in (int(Phase.PROBE), int(Phase.DESCEND)):
