@@ -11,7 +11,8 @@ from qpwipe.errors import QpwipeValueError
 __all__ = ["MAX_PROBE_POINTS", "WipingConfig"]
 
 MAX_PROBE_POINTS = 8
-"""The most touches :attr:`WipingConfig.probe_points` allows (each costs about 2.5 s)."""
+"""The most touches :attr:`WipingConfig.probe_points` allows (each after the first costs about
+2.3 s on the default circle)."""
 
 
 @dataclass(frozen=True, slots=True)

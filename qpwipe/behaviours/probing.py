@@ -10,16 +10,16 @@ orientation, the path) while the last probe lifts off.
 Why touches before the stroke rather than an estimate updated while wiping:
 
 * a touch gives a position, from the joint encoders through the kinematics: sub-millimetre
-  whatever the friction and the force signal (the direction of a Franka's estimated wrench
-  carries its bias, and the friction's share of it, a third to a half of the normal force at
-  mu = 0.5-1, says nothing about the board's normal);
+  whatever the friction and the force signal (the measured force's direction carries the
+  friction, half to all of the normal force at mu = 0.5-1, 27-45 deg off the normal, and a
+  Franka's estimated wrench a configuration-dependent bias besides);
 * the whole stroke runs on one plane from its first cycle: one contact switch, prepared before
   the stroke; no normal or pad orientation turned while pressing, no stretch of path wiped on a
   wrong plane before the estimate settles;
 * the impedance baseline runs the same probes.
 
-The price is time: about 2.5 s per probe after the first (a lift, a move, a descent at
-``probe_speed_m_s``).
+The price is time: about 2.3 s per probe after the first on the default circle (a lift, a
+move, a descent at ``probe_speed_m_s``); docs/board-estimate.md has the figures.
 
 Where the probes go (:func:`choose_probe_points`): on the path, where the pad will wipe: its
 start point, the path's point farthest from it, the one farthest from the line of those two, then
