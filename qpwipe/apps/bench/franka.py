@@ -15,7 +15,7 @@ from qpwipe.apps.scenario import Scenario
 from qpwipe.apps.stub_process import StubProcess
 from qpwipe.backends.franka.backend import FrankaBackend
 from qpwipe.backends.franka.stub import StubConfig
-from qpwipe.behaviours.wiping import Board, WipingBehaviour
+from qpwipe.behaviours.wiping import WipingBehaviour
 from qpwipe.control.controller import Controller
 from qpwipe.errors import BackendError
 from qpwipe.realtime.config import LoopConfig
@@ -42,9 +42,7 @@ def run_franka_benchmark(
     scenario = base.replace("task", laps=laps)
     robot = RobotModel(pad=scenario.scene.pad)
     controller = Controller(robot, scenario.controller)
-    c = scenario.scene.board_center
-    board = Board((c[0], c[1], c[2]), tuple(scenario.scene.board_rotation))
-    behaviour = WipingBehaviour(controller, board, scenario.task)
+    behaviour = WipingBehaviour(controller, scenario.board.board(), scenario.task)
     aborted: str | None = None
     chunk_us = 0 if sleep_chunk_s is None else max(1, round(sleep_chunk_s * 1e6))
     with StubProcess(StubConfig(plant="mujoco", sleep_chunk_us=chunk_us)) as stub:

@@ -32,7 +32,7 @@ from qpwipe.apps.bench.targets import target_verdicts
 from qpwipe.apps.machine import cpu_steal_ms, numpy_call_ns
 from qpwipe.apps.scenario import Scenario
 from qpwipe.backends.mujoco.backend import MujocoBackend
-from qpwipe.behaviours.wiping import Board, WipingBehaviour
+from qpwipe.behaviours.wiping import WipingBehaviour
 from qpwipe.control.controller import Controller
 from qpwipe.errors import QpwipeValueError
 from qpwipe.realtime.loop import ControlLoop
@@ -72,10 +72,7 @@ def run_sim(seconds: float, setting: Setting, record_states: int = 0) -> SimRun:
     robot = RobotModel(pad=scenario.scene.pad)
     controller = Controller(robot, scenario.controller)
     backend = MujocoBackend(scenario.scene, scenario.sensor)
-    point = backend.board_surface_point
-    board = Board((float(point[0]), float(point[1]), float(point[2])),
-                  tuple(tuple(r) for r in backend.board_rotation.tolist()))
-    behaviour = WipingBehaviour(controller, board, scenario.task)
+    behaviour = WipingBehaviour(controller, scenario.board.board(), scenario.task)  # as told
     recorded: list[RobotState] = []
     early: list[RobotState] = []
     config = loop_config(seconds, setting)
