@@ -436,9 +436,9 @@ def test_the_told_and_the_real_board_round_trip_through_print_config(tmp_path, c
                                           "rotation": _rotation(10.0, 0.0).tolist()}})
     assert moved.scene.board_center == moved.board.center == (0.45, 0.0, 0.05)
     np.testing.assert_allclose(moved.scene.board_rotation, moved.board.rotation, atol=1e-15)
-    with pytest.raises(ConfigError, match=r"\[board\] invalid value \(board.rotation\).*proper"):
+    with pytest.raises(ConfigError, match=r"board\.rotation: rotation must be a proper rotation"):
         scenario_from_dict({"board": {"rotation": [[1, 0, 0], [0, 1, 0], [0, 0, -1]]}})
-    with pytest.raises(ConfigError, match=r"unknown key board.centre"):
+    with pytest.raises(ConfigError, match=r"board\.centre: unknown key; valid keys of \[board\]"):
         scenario_from_dict({"board": {"centre": [0.5, 0.0, 0.02]}})
     with pytest.raises(ConfigError, match=r"task\.probe_points"):
         scenario_from_dict({"task": {"probe_points": 2}})

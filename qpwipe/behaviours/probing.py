@@ -70,7 +70,7 @@ from qpwipe.motion import ArcLengthPath, TimeLaw
 
 __all__ = [
     "MIN_PROBE_SPREAD_M", "BoardEstimate", "BoardProbing", "choose_probe_points", "fit_plane",
-    "plane_coefficients",
+    "plane_coefficients", "probe_descents",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -174,6 +174,38 @@ class BoardEstimate:
                 f"y {math.degrees(o.tilt_y_rad):+.2f}) from the told board")
 
 
+def probe_descents(board: Board, points: FloatArray, config: WipingConfig
+                   ) -> tuple[FloatArray, tuple[float, ...]]:
+    """Where each probe's descent starts on the told ``board`` and how far it may go [m],
+    for ``points`` in visit order (base frame, (k, 3)): the first from ``hover_height_m``
+    above its point, to ``descend_depth_m`` below it; each next from ``probe_clearance_m``
+    above the highest the board can be there (the tilt allowance: ``tan(probe_max_tilt_rad)``
+    times the distance from the first point, then from the line of the first two, then none),
+    to ``descend_depth_m`` below the lowest. The behaviour moves these hovers by what the
+    touches found (:class:`BoardProbing`); :mod:`qpwipe.apps.feasibility` checks them as
+    planned.
+
+    Returns:
+        The hover points (k, 3) [m] and the descents' lengths [m].
+    """
+    cfg, n, k = config, board.normal, len(points)
+    local = (np.asarray(points, dtype=float) - board.point) @ board.R
+    tan_max = math.tan(cfg.probe_max_tilt_rad)
+    allowance = [0.0] * k  # how much higher than predicted the board can be at probe i
+    if k > 1:
+        allowance[1] = tan_max * float(np.linalg.norm(local[1, :2] - local[0, :2]))
+    if k > 2:
+        u = (local[1, :2] - local[0, :2]) / np.linalg.norm(local[1, :2] - local[0, :2])
+        rel = local[2, :2] - local[0, :2]
+        allowance[2] = tan_max * abs(float(rel[0] * u[1] - rel[1] * u[0]))
+    heights = [cfg.hover_height_m] + [a + cfg.probe_clearance_m for a in allowance[1:]]
+    hovers = np.asarray(points, dtype=float) + np.outer(heights, n)
+    distances = tuple([cfg.hover_height_m + cfg.descend_depth_m]
+                      + [h + a + cfg.descend_depth_m
+                         for h, a in zip(heights[1:], allowance[1:], strict=True)])
+    return hovers, distances
+
+
 def fit_plane(told: Board, contacts: FloatArray, pad_radius_m: float) -> BoardEstimate:
     """The plane through ``contacts`` (pad centres at the touches [m], base frame, (k, 3),
     k >= 3) by least squares, as heights over the told board's plane, corrected for the pad
@@ -257,26 +289,11 @@ class BoardProbing:
         self._x, self._y = local[:, 0].tolist(), local[:, 1].tolist()
         self._h_told = local[:, 2].tolist()
         self._h = [0.0] * k  # the touches' heights over the told plane [m]
-        tan_max = math.tan(cfg.probe_max_tilt_rad)
-        allowance = [0.0] * k  # how much higher than predicted the board can be at probe i
-        if k > 1:
-            allowance[1] = tan_max * float(np.linalg.norm(local[1, :2] - local[0, :2]))
-        if k > 2:
-            u = (local[1, :2] - local[0, :2]) / np.linalg.norm(local[1, :2] - local[0, :2])
-            rel = local[2, :2] - local[0, :2]
-            allowance[2] = tan_max * abs(float(rel[0] * u[1] - rel[1] * u[0]))
-        self.allowance_m = tuple(allowance)
         clearance = cfg.probe_clearance_m
-        self.descents: list[Descent] = []
-        for i in range(k):
-            if i == 0:
-                hover = pts[0] + cfg.hover_height_m * n
-                distance = cfg.hover_height_m + cfg.descend_depth_m
-            else:
-                hover = pts[i] + (allowance[i] + clearance) * n
-                distance = clearance + 2.0 * allowance[i] + cfg.descend_depth_m
-            self.descents.append(Descent(sink.reference, hover, n, rotation, distance,
-                                         cfg.probe_speed_m_s, cfg.contact_threshold_n))
+        hovers, distances = probe_descents(board, pts, cfg)
+        self.descents = [Descent(sink.reference, hover, n, rotation, distance,
+                                 cfg.probe_speed_m_s, cfg.contact_threshold_n)
+                         for hover, distance in zip(hovers, distances, strict=True)]
         self.lifts = [PoseSegment(p, p + clearance * n, rotation, rotation, cfg.retract_speed_m_s,
                                   NORMAL_ACCELERATION_M_S2, 0.0) for p in pts]
         self.transfers = [

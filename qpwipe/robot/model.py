@@ -22,6 +22,7 @@ from qpwipe._validation import finite_vector, nonnegative_float, positive_float
 from qpwipe.errors import QpwipeValueError, RobotModelError
 from qpwipe.robot.description import (
     ARM_JOINT_NAMES,
+    DEFAULT_ROBOT,
     Q_HOME_PANDA,
     RobotDescription,
     find_panda_description,
@@ -101,7 +102,13 @@ class RobotModel:
         limits: Joint limits the controller enforces (default: the robot's, ``description.limits``).
         urdf_path: Another source URDF with the Panda's link and joint names (defaults to
             example-robot-data's ``panda.urdf``); not allowed with a ``RobotDescription``.
-        robot: ``"panda"``, ``"fr3"`` or a :class:`~qpwipe.robot.description.RobotDescription`.
+        robot: ``"fr3"`` (the default, :data:`~qpwipe.robot.description.DEFAULT_ROBOT`),
+            ``"panda"`` or a :class:`~qpwipe.robot.description.RobotDescription`.
+        armature: Rotor inertia per joint [kg m^2] added to the diagonal of ``M(q)``
+            (Pinocchio's ``model.armature``); none by default: on a real arm Franka's joint
+            torque loop hides most of it (see
+            :data:`qpwipe.backends.mujoco.config.DEFAULT_JOINT_ARMATURE`). A plant that
+            simulates it in full, such as franky-sim's FR3, is only modelled with it.
 
     Attributes:
         description: The :class:`~qpwipe.robot.description.RobotDescription` loaded.
@@ -123,7 +130,8 @@ class RobotModel:
         limits: JointLimits | None = None,
         urdf_path: str | Path | None = None,
         *,
-        robot: str | RobotDescription = "panda",
+        robot: str | RobotDescription = DEFAULT_ROBOT,
+        armature: NDArray[np.float64] | tuple[float, ...] | None = None,
     ) -> None:
         self.pad = pad if pad is not None else PadGeometry()
         if isinstance(robot, RobotDescription):
@@ -159,6 +167,11 @@ class RobotModel:
             self.model.effortLimit.copy(),
         )
         self._add_pad()
+        if armature is not None:
+            rotor = finite_vector("RobotModel.armature", armature, int(self.model.nv))
+            if np.any(rotor < 0.0):
+                raise QpwipeValueError(f"RobotModel.armature must be >= 0, got {rotor.tolist()}")
+            self.model.armature[:] = rotor
         self.data = self.model.createData()
         self.q_home = self.description.q_home.copy()
 
@@ -220,11 +233,13 @@ class RobotModel:
         q_start: NDArray[np.float64] | None = None,
         tolerance: float = 1e-10,
         max_iterations: int = 500,
+        within_limits: bool = True,
     ) -> NDArray[np.float64]:
         """Configuration [rad] that puts the tool frame at ``position`` [m] with ``rotation``.
 
-        Damped least squares from ``q_start`` (home by default), kept inside the joint limits.
-        Used to set up scenes and tests, not on the 1 kHz path.
+        Damped least squares from ``q_start`` (home by default), kept inside the joint limits
+        (``within_limits=False``: not, to see which joint a pose would take past its limit).
+        Used to set up scenes, checks and tests, not on the 1 kHz path.
 
         Raises:
             QpwipeValueError: the pose is not reached within ``max_iterations``.
@@ -240,7 +255,9 @@ class RobotModel:
                 return q
             J = pin.computeFrameJacobian(self.model, self.data, q, self.tool_frame_id, pin.LOCAL)
             step = J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(6), err)
-            q = np.clip(q + step, self.limits.q_min + 1e-3, self.limits.q_max - 1e-3)
+            q = q + step
+            if within_limits:
+                np.clip(q, self.limits.q_min + 1e-3, self.limits.q_max - 1e-3, out=q)
         raise QpwipeValueError(
             f"inverse_kinematics: pose not reached (residual {np.linalg.norm(err):.3g}) for "
             f"position {np.asarray(position).tolist()}"

@@ -14,6 +14,10 @@ from qpwipe.robot.state import RobotState, TorqueCommand
 
 _STATUS_CODES = {status: i for i, status in enumerate(SolveStatus)}
 
+LOG_FIELDS = ("t", "phase", "q", "dq", "tau", "tau_cmd", "p_des", "p_act", "f_des", "f_meas",
+              "f_ext", "solver_status", "solve_us", "step_us", "safe", "coverage")
+"""The arrays of a :class:`WipeLog`, in the order ``log.npz`` and ``log.stream`` hold them."""
+
 
 class WipeLog:
     """Per-cycle log in preallocated arrays (filled by :meth:`record` from the loop's hook).
@@ -21,13 +25,23 @@ class WipeLog:
     Attributes (first ``n`` rows valid): ``t`` [s], ``phase`` (:class:`Phase` value), ``q``
     [rad], ``dq`` [rad/s], ``tau`` total torque [N m], ``tau_cmd`` torque without gravity
     [N m], ``p_des`` and ``p_act`` tool position [m] (base frame), ``f_des`` and ``f_meas``
-    pressing force [N], ``f_ext`` measured wrench [N, N m] (base frame, Franka's sign),
-    ``solver_status`` (index into :class:`SolveStatus`), ``solve_us`` and ``step_us`` [µs],
-    ``safe`` (safe-hold cycles).
+    pressing force [N], ``f_true`` the true pressing force [N] (the simulator's contact force
+    along the board normal, at the sample the measurement was taken from; zeros and left out
+    of :meth:`arrays` when the backend has none, see ``true_force``), ``f_ext`` measured wrench
+    [N, N m] (base frame, Franka's sign), ``solver_status`` (index into :class:`SolveStatus`),
+    ``solve_us`` and ``step_us`` [µs], ``safe`` (safe-hold cycles).
+
+    Args:
+        capacity: Rows allocated.
+        behaviour: The behaviour whose references and measured force are logged.
+        true_force: The backend's states carry the true pressing force
+            (``pad_normal_force_n``, as :class:`~qpwipe.backends.mujoco.SimRobotState`).
     """
 
-    def __init__(self, capacity: int, behaviour: WipingBehaviour) -> None:
+    def __init__(self, capacity: int, behaviour: WipingBehaviour,
+                 true_force: bool = False) -> None:
         self.capacity = capacity
+        self.has_true_force = true_force
         self.n = 0
         self.behaviour = behaviour
         c = capacity
@@ -41,6 +55,7 @@ class WipeLog:
         self.p_act = np.zeros((c, 3))
         self.f_des = np.zeros(c)
         self.f_meas = np.zeros(c)
+        self.f_true = np.zeros(c)
         self.f_ext = np.zeros((c, 6))
         self.solver_status = np.zeros(c, dtype=np.int8)
         self.solve_us = np.zeros(c)
@@ -75,6 +90,8 @@ class WipeLog:
         self.p_act[i] = b.controller.terms.position
         self.f_des[i] = b.desired_force_n
         self.f_meas[i] = b.measured_force_n
+        if self.has_true_force:
+            self.f_true[i] = state.pad_normal_force_n  # type: ignore[attr-defined]
         self.f_ext[i] = state.f_ext
         self.safe[i] = command.safe
         diag = self._diag
@@ -89,6 +106,10 @@ class WipeLog:
     def arrays(self) -> dict[str, NDArray[Any]]:
         """The valid rows of every array, by name."""
         n = self.n
-        names = ("t", "phase", "q", "dq", "tau", "tau_cmd", "p_des", "p_act", "f_des", "f_meas",
-                 "f_ext", "solver_status", "solve_us", "step_us", "safe", "coverage")
-        return {name: getattr(self, name)[:n] for name in names}
+        return {name: getattr(self, name)[:n] for name in self.field_names}
+
+    @property
+    def field_names(self) -> tuple[str, ...]:
+        """The arrays this log fills, in the order ``log.npz`` and ``log.stream`` hold them:
+        :data:`LOG_FIELDS`, and ``f_true`` when the backend gives the true force."""
+        return (*LOG_FIELDS, "f_true") if self.has_true_force else LOG_FIELDS

@@ -13,6 +13,22 @@ runs, the robot expects one command per state: more than 20 missing in a row sto
 After a reflex, :meth:`FrankaBackend.recover` runs libfranka's automatic error recovery and the
 next :meth:`read` starts a new motion.
 
+Connecting: pylibfranka's ``Robot()`` blocks in C++ with the GIL held and never times out on a
+peer that accepts TCP and stays silent, so the backend first checks the handshake in Python
+with socket timeouts (:func:`~qpwipe.backends.franka.connection.probe_robot`,
+``connect_timeout_s``), and while pylibfranka then blocks before a motion a Ctrl-C ends the
+process (:func:`~qpwipe.backends.franka.connection.default_sigint_while`).
+
+Before anything moves the backend checks that the robot is the one it was told (the model's
+robot, the FR3 by default): on connecting, the robot's own dynamics model against qpwipe's
+(:mod:`qpwipe.backends.franka.model_check`), and, on connecting and before each motion, its
+configuration against the model's joint position limits.
+
+What was lost is counted: :attr:`FrankaBackend.missed_states` (states never answered, from
+``readOnce``'s durations) and the robot's own ``control_command_success_rate`` over every
+motion state but a motion's first (:attr:`FrankaBackend.success_rate_min`,
+:attr:`FrankaBackend.success_rate_mean`).
+
 pylibfranka is imported when a backend is built (``pip install qpwipe[franka]``).
 """
 
@@ -26,8 +42,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from qpwipe.backends.base import Backend, TorqueConvention
-from qpwipe.errors import BackendError, CommunicationError, QpwipeError, QpwipeValueError
-from qpwipe.robot.limits import PANDA_LIMITS, JointLimits
+from qpwipe.backends.franka.connection import default_sigint_while, probe_robot
+from qpwipe.backends.franka.model_check import (
+    ModelCheck,
+    check_inside_limits,
+    check_robot_model,
+    require_robot_model,
+)
+from qpwipe.errors import (
+    BackendError,
+    CommunicationError,
+    QpwipeError,
+    QpwipeValueError,
+    TorqueLimitError,
+)
+from qpwipe.robot.limits import JointLimits
 from qpwipe.robot.model import RobotModel
 from qpwipe.robot.state import N_JOINTS, RobotState, TorqueCommand
 
@@ -57,15 +86,31 @@ class FrankaBackend(Backend):
             port 1337).
         realtime: ``"enforce"`` makes libfranka require a real-time kernel and scheduling
             (``RealtimeConfig.kEnforce``); ``"ignore"`` runs anywhere (``kIgnore``).
-        model: The controller's robot model; its joint limits are the ones :meth:`write`
-            checks (Franka's Panda limits when omitted).
-        check_limits: Refuse (raise :class:`~qpwipe.errors.QpwipeValueError`, nothing sent)
+        model: The controller's robot model: the robot the arm must be (its dynamics model is
+            compared with the robot's own on connecting), and the joint limits the arm must be
+            inside before a motion starts and that :meth:`write` checks (the FR3 with the
+            default pad, ``RobotModel()``, when omitted).
+        check_limits: Refuse (raise :class:`~qpwipe.errors.QpwipeValueError`, nothing sent;
+            :class:`~qpwipe.errors.TorqueLimitError` for a torque beyond ``tau_max``)
             a torque beyond ``tau_max`` or changing faster than ``dtau_max`` between cycles:
             the robot would stop with ``tau_J_range_violation`` /
             ``controller_torque_discontinuity`` (pylibfranka's ``writeOnce`` neither limits
             nor filters). The first command of a motion is compared with zero.
         reset_tolerance_rad: :meth:`reset` accepts a requested ``q`` within this distance
             [rad] (largest joint difference) of the measured one.
+        check_model: Compare the robot's own dynamics model (``Robot.load_model()``) with the
+            model's robot on connecting and refuse (:class:`~qpwipe.errors.BackendError`) a
+            robot that is another one. Turn it off only for a robot whose model qpwipe does not
+            know and whose dynamics you have checked otherwise.
+        connect_timeout_s: The handshake check before pylibfranka connects must complete
+            within this time [s] (:func:`~qpwipe.backends.franka.connection.probe_robot`).
+        probe: Check the handshake first (True); False hands the address to pylibfranka
+            directly, which then blocks for ever on a silent peer.
+
+    Raises:
+        BackendError: the robot cannot be reached (no answer to libfranka's handshake within
+            ``connect_timeout_s``), is not the model's robot, or reports a configuration
+            outside the model's joint position limits.
 
     Attributes:
         torque_convention: ``WITHOUT_GRAVITY``: the robot adds ``g(q)`` itself.
@@ -84,16 +129,23 @@ class FrankaBackend(Backend):
         model: RobotModel | None = None,
         check_limits: bool = True,
         reset_tolerance_rad: float = 0.05,
+        check_model: bool = True,
+        connect_timeout_s: float = 3.0,
+        probe: bool = True,
     ) -> None:
         if realtime not in ("ignore", "enforce"):
             raise QpwipeValueError(f"realtime must be 'ignore' or 'enforce', got {realtime!r}")
         if not reset_tolerance_rad > 0.0:
             raise QpwipeValueError(f"reset_tolerance_rad must be > 0, got {reset_tolerance_rad}")
+        if not (isinstance(connect_timeout_s, int | float) and connect_timeout_s > 0.0
+                and np.isfinite(connect_timeout_s)):
+            raise QpwipeValueError(f"connect_timeout_s must be > 0 [s], got {connect_timeout_s!r}")
         self._franka = import_pylibfranka()
         self.robot_ip = robot_ip
         self.realtime: Realtime = realtime
-        self.model = model
-        self.limits: JointLimits = model.limits if model is not None else PANDA_LIMITS
+        self.model = model if model is not None else RobotModel()
+        self.limits: JointLimits = self.model.limits
+        self.model_check: ModelCheck | None = None
         self.check_limits = bool(check_limits)
         self.reset_tolerance_rad = float(reset_tolerance_rad)
         self._tau_J = np.zeros(N_JOINTS)  # the state's tau_J, kept typed as an array
@@ -107,10 +159,17 @@ class FrankaBackend(Backend):
         self._last_tau = np.zeros(N_JOINTS)
         self._dtau_step = np.asarray(self.limits.dtau_max, dtype=float) * self.period_s
         self._last_franka_state: Any = None
+        self._rate_min = 1.0
+        self._rate_sum = 0.0
+        self._rate_count = 0
+        self.connect_timeout_s = float(connect_timeout_s)
         config = self._franka.RealtimeConfig
         realtime_config = config.kEnforce if realtime == "enforce" else config.kIgnore
+        if probe:
+            probe_robot(robot_ip, self.connect_timeout_s)
         try:
-            self._robot = self._franka.Robot(robot_ip, realtime_config)
+            with default_sigint_while("pylibfranka connects"):
+                self._robot = self._franka.Robot(robot_ip, realtime_config)
         except Exception as exc:
             hint = ""
             if isinstance(exc, self._franka.RealtimeException):
@@ -118,6 +177,7 @@ class FrankaBackend(Backend):
             raise BackendError(
                 f"cannot connect to the Franka robot at {robot_ip}: {exc}{hint}"
             ) from exc
+        self._check_robot(check_model)
 
     # ---------------------------------------------------------------- information
 
@@ -130,6 +190,24 @@ class FrankaBackend(Backend):
     def missed_states(self) -> int:
         """States the robot sent that this backend never read (late reads), over all motions."""
         return self._missed
+
+    @property
+    def success_rate_min(self) -> float | None:
+        """The lowest ``control_command_success_rate`` the robot reported (the share of the
+        last 100 commands it received in time, in [0, 1]) over every motion state but a
+        motion's first; None before any."""
+        return self._rate_min if self._rate_count else None
+
+    @property
+    def success_rate_mean(self) -> float | None:
+        """The mean of the robot's ``control_command_success_rate`` over the same states as
+        :attr:`success_rate_min`; None before any."""
+        return self._rate_sum / self._rate_count if self._rate_count else None
+
+    @property
+    def success_rate_samples(self) -> int:
+        """How many states :attr:`success_rate_mean` averages."""
+        return self._rate_count
 
     @property
     def motion_running(self) -> bool:
@@ -171,11 +249,17 @@ class FrankaBackend(Backend):
             raise self._motion_error(exc, "reading the robot state") from exc
         self._cycle += 1
         self._motion_reads += 1
+        self._copy_state(franka_state)
         if self._motion_reads > 1:
             elapsed_ms = round(duration.to_sec() * 1000.0)
             if elapsed_ms > 1:
                 self._missed += elapsed_ms - 1
-        self._copy_state(franka_state)
+            # the first state of a motion reports the rate before any command of it
+            rate = float(franka_state.control_command_success_rate)
+            self._rate_sum += rate
+            self._rate_count += 1
+            if rate < self._rate_min:
+                self._rate_min = rate
         return self._state
 
     def write(self, command: TorqueCommand) -> None:
@@ -265,7 +349,8 @@ class FrankaBackend(Backend):
 
     def _read_once(self) -> RobotState:
         try:
-            franka_state = self._robot.read_once()
+            with default_sigint_while("pylibfranka waits for a state"):
+                franka_state = self._robot.read_once()
         except Exception as exc:
             raise BackendError(
                 f"Franka robot {self.robot_ip}: cannot read the state: {exc}"
@@ -305,7 +390,31 @@ class FrankaBackend(Backend):
         if self._closed:
             raise BackendError(f"FrankaBackend({self.robot_ip!r}) is closed")
 
+    def _check_robot(self, check_model: bool) -> None:
+        """The robot is the model's and inside its limits, or raise (and disconnect)."""
+        try:
+            state = self._read_once()
+            if check_model:
+                try:
+                    franka_model = self._robot.load_model()
+                except Exception as exc:
+                    raise BackendError(
+                        f"Franka robot {self.robot_ip}: cannot load its dynamics model to check "
+                        f"that it is a {self.model.name!r}: {exc}"
+                    ) from exc
+                self.model_check = check_robot_model(
+                    self.model, self._last_franka_state, franka_model
+                )
+                del franka_model  # it holds the connection open; a refusal must not keep it
+                require_robot_model(self.model_check, self.robot_ip)
+            check_inside_limits(self.limits, state.q, self.robot_ip)
+        except BaseException:
+            self._closed = True
+            self._robot = None
+            raise
+
     def _start_motion(self) -> None:
+        check_inside_limits(self.limits, self._read_once().q, self.robot_ip)
         try:
             self._control = self._robot.start_torque_control()
         except Exception as exc:
@@ -320,10 +429,10 @@ class FrankaBackend(Backend):
         over = np.abs(tau) > self.limits.tau_max
         if over.any():
             j = int(np.argmax(over))
-            raise QpwipeValueError(
-                f"FrankaBackend.write at cycle {self._cycle}: |tau[{j}]| = {abs(tau[j]):.3f} N m "
-                f"exceeds tau_max = {self.limits.tau_max[j]:.3f} N m (the robot would stop with "
-                "tau_J_range_violation); nothing sent"
+            raise TorqueLimitError(
+                f"FrankaBackend.write at cycle {self._cycle}: joint {j + 1}: |tau[{j}]| = "
+                f"{abs(tau[j]):.3f} N m exceeds tau_max = {self.limits.tau_max[j]:.3f} N m (the "
+                "robot would stop with tau_J_range_violation); nothing sent"
             )
         step = np.abs(tau - self._last_tau)
         if np.any(step > self._dtau_step * (1 + 1e-9)):

@@ -4,6 +4,8 @@
 Each :meth:`MujocoBackend.write` applies the command's *total* torque (gravity included, as a
 simulator needs) and advances exactly one control period (1 ms of simulated time, in
 ``SceneConfig.substeps`` physics steps); :meth:`MujocoBackend.read` returns the state after it.
+A torque beyond the robot's limits is refused, as a Franka robot refuses it (nothing of that
+command applied), unless the backend is built to clip it (``torque_limit="clip"``).
 
 The external wrench ``RobotState.f_ext`` mimics libfranka's ``O_F_ext_hat_K``: base frame, moments
 about the tool point (the centre of the pad's contact face), and Franka's sign: it is the wrench
@@ -12,9 +14,14 @@ about the tool point (the centre of the pad's contact face), and Franka's sign: 
 pad and board: the normal contact forces (a MuJoCo ``contact`` sensor, ``reduce="netforce"``,
 moved to the tool point) plus the friction, with the opposite sign of what the board applies to
 the pad. A wrench applied with :meth:`MujocoBackend.apply_external_wrench` is not part of it.
+That is the default, ``ForceSensorConfig.mode = "ideal"``; ``"estimated"`` computes it as
+Franka does instead, from the joint torques and the controller's model
+(:class:`~qpwipe.backends.mujoco.sensor.EstimatedWrench`: it sees every external wrench, lags,
+and is biased where the model is wrong), and reports those joint torques as ``tau_J``.
 Gaussian noise and a first-order low-pass filter are optional
 (:class:`~qpwipe.backends.mujoco.config.ForceSensorConfig`, applied by
-:class:`~qpwipe.backends.mujoco.sensor.ForceSensorModel`).
+:class:`~qpwipe.backends.mujoco.sensor.ForceSensorModel`). The true contact wrench is always
+:attr:`SimRobotState.contact_wrench`.
 
 Friction: the pad-board pair is frictionless in MuJoCo and this backend applies an elasto-plastic
 Coulomb friction at the tool point at the start of each cycle
@@ -28,7 +35,8 @@ default 2 substeps), while ``q``, ``dq`` and ``t`` are the state at the end of t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -40,9 +48,10 @@ from qpwipe.backends.mujoco.config import ForceSensorConfig, SceneConfig
 from qpwipe.backends.mujoco.friction import PadFriction
 from qpwipe.backends.mujoco.ink import InkGrid
 from qpwipe.backends.mujoco.scene import build_scene
-from qpwipe.backends.mujoco.sensor import ForceSensorModel
-from qpwipe.errors import BackendError, QpwipeValueError
-from qpwipe.robot.model import Q_HOME
+from qpwipe.backends.mujoco.sensor import EstimatedWrench, ForceSensorModel
+from qpwipe.errors import BackendError, QpwipeValueError, TorqueLimitError
+from qpwipe.robot.description import robot_description
+from qpwipe.robot.model import RobotModel
 from qpwipe.robot.state import N_JOINTS, RobotState, TorqueCommand
 
 _PAIR_OFF_M = 1e3
@@ -62,13 +71,19 @@ class SimRobotState(RobotState):
         perturbed: True when the simulated robot is deliberately different from the controller's
             nominal model (:class:`qpwipe.backends.mujoco.config.Perturbation`).
         pad_normal_force_n: True (noise-free) force [N] with which the pad presses on the board,
-            along the board's inward normal (>= 0).
+            along the board's inward normal (>= 0), from the same contact sample as the ideal
+            mode's ``f_ext`` before the sensor's noise and filter (what ``qpwipe wipe`` logs as
+            ``f_true`` and computes its force metrics from).
+        contact_wrench: True (noise-free) pad-board wrench [N, N m] (6,), as ``f_ext`` in the
+            ideal mode: base frame, about the tool point, the robot-on-board sign (its component
+            along the board's inward normal is ``pad_normal_force_n``).
         coverage: Fraction of the ink wiped so far, in [0, 1].
         torque_clipped: True when this cycle's command exceeded the torque limits and was clipped.
     """
 
     perturbed: bool = False
     pad_normal_force_n: float = 0.0
+    contact_wrench: NDArray[np.float64] = field(default_factory=lambda: np.zeros(6))
     coverage: float = 0.0
     torque_clipped: bool = False
 
@@ -82,13 +97,15 @@ class SimRobotState(RobotState):
             tau_J=None if self.tau_J is None else self.tau_J.copy(),
             perturbed=self.perturbed,
             pad_normal_force_n=self.pad_normal_force_n,
+            contact_wrench=self.contact_wrench.copy(),
             coverage=self.coverage,
             torque_clipped=self.torque_clipped,
         )
 
 
 class MujocoBackend(Backend):
-    """The simulated Panda wiping a whiteboard, in lockstep (1 ms per :meth:`write`).
+    """The simulated arm (``SceneConfig.robot``) wiping a whiteboard, in lockstep (1 ms per
+    :meth:`write`).
 
     Besides stepping MuJoCo, each cycle the backend applies the pad's friction (module docstring),
     updates the ink under a pad pressing with at least ``SceneConfig.wipe_force_threshold_n``
@@ -99,8 +116,18 @@ class MujocoBackend(Backend):
 
     Args:
         config: The scene (defaults: :class:`qpwipe.backends.mujoco.config.SceneConfig`).
-        sensor: Noise and filtering of ``f_ext`` (defaults: exact contact wrench).
-        q0: Initial configuration [rad] (default :data:`qpwipe.robot.model.Q_HOME`).
+        sensor: Where ``f_ext`` comes from, its noise and filter (defaults: the exact contact
+            wrench).
+        q0: Initial configuration [rad] (default: the scene robot's home,
+            ``robot_description(config.robot).q_home``).
+        model: The controller's model, which the estimated mode's observer uses (default: the
+            nominal ``RobotModel(pad=config.pad, robot=config.robot)``; unused in the ideal
+            mode).
+        torque_limit: What a torque beyond the robot's limits ``tau_max`` gets: ``"refuse"``
+            (the default, as a Franka robot does): :meth:`submit` raises
+            :class:`~qpwipe.errors.TorqueLimitError` naming the joint and nothing of the
+            command is applied; ``"clip"``: it is clipped to the limits and counted, the
+            motors' saturation (the robot stub's plant, whose own checks come first).
 
     Attributes:
         model: The compiled ``mujoco.MjModel``.
@@ -110,7 +137,7 @@ class MujocoBackend(Backend):
             damping, armature).
         ink: The :class:`~qpwipe.backends.mujoco.ink.InkGrid` of the board.
         clipped_cycles: Number of cycles since the last reset whose command was clipped to the
-            torque limits.
+            torque limits (``torque_limit="clip"``).
         cycles: Number of cycles (steps: :meth:`write` or :meth:`advance`) since the last reset.
     """
 
@@ -123,10 +150,19 @@ class MujocoBackend(Backend):
         config: SceneConfig | None = None,
         sensor: ForceSensorConfig | None = None,
         q0: NDArray[np.float64] | None = None,
+        model: RobotModel | None = None,
+        torque_limit: Literal["refuse", "clip"] = "refuse",
     ) -> None:
+        if torque_limit not in ("refuse", "clip"):
+            raise QpwipeValueError(
+                f"torque_limit must be 'refuse' or 'clip', got {torque_limit!r}"
+            )
+        self.torque_limit = torque_limit
+        self._refuse = torque_limit == "refuse"
         self.config = config if config is not None else SceneConfig()
         self.sensor = sensor if sensor is not None else ForceSensorConfig()
         self.model, self.info = build_scene(self.config)
+        self._q_home = robot_description(self.config.robot).q_home
         self.data = mujoco.MjData(self.model)
         self.ink: InkGrid = self.config.make_ink_grid()
         self._closed = False
@@ -167,6 +203,11 @@ class MujocoBackend(Backend):
         self._wrench = np.zeros(6)  # exact contact wrench, Franka's sign
         self._wrench_sensor = ForceSensorModel(self.sensor, self.period_s)
         self._exact_sensor = self._wrench_sensor.exact
+        self._estimator: EstimatedWrench | None = None
+        if self.sensor.mode == "estimated":
+            robot = model if model is not None else RobotModel(pad=self.config.pad,
+                                                                 robot=self.config.robot)
+            self._estimator = EstimatedWrench(self.data, info, robot, self.sensor, self.period_s)
         self._ext_force = np.zeros(3)
         self._ext_torque = np.zeros(3)
         self._ext_active = False
@@ -180,7 +221,9 @@ class MujocoBackend(Backend):
         self._friction = PadFriction(self.model, self.data, self.config, info)
 
         self._tau_J = np.zeros(N_JOINTS)  # the state's tau_J, kept typed as an array
-        self._state = SimRobotState(tau_J=self._tau_J, perturbed=info.perturbed)
+        self._state = SimRobotState(
+            tau_J=self._tau_J, perturbed=info.perturbed, contact_wrench=self._wrench
+        )
         self.clipped_cycles = 0
         self.cycles = 0
         self._pending = False  # a submitted command waits for advance()
@@ -195,29 +238,35 @@ class MujocoBackend(Backend):
 
         ``t`` [s] is the simulated time, ``q`` [rad], ``dq`` [rad/s], ``f_ext`` [N, N m] (base
         frame, about the tool point, robot-on-environment sign), ``tau_J`` [N m] the actuator
-        torques actually applied (after clipping).
+        torques actually applied (after clipping; in the estimated mode, what the joint torque
+        sensors measure).
         """
         self._check_open()
         return self._state
 
     def write(self, command: TorqueCommand) -> None:
-        """Apply ``command.tau_total`` [N m] (clipped to +-tau_max) and advance 1 ms: the same as
-        :meth:`submit` then :meth:`advance`.
+        """Apply ``command.tau_total`` [N m] and advance 1 ms: the same as :meth:`submit` then
+        :meth:`advance`.
 
         Raises:
             QpwipeValueError: the torque is not 7 finite numbers.
+            TorqueLimitError: a torque beyond ``tau_max`` (``torque_limit="refuse"``); nothing
+                is applied and time does not advance.
             BackendError: the backend is closed, or the simulation diverged.
         """
         self.submit(command)
         self.advance()
 
     def submit(self, command: TorqueCommand) -> None:
-        """Take ``command.tau_total`` [N m] (clipped to +-tau_max) as the actuators' torque for
-        the next :meth:`advance`, without advancing time: the state stays the one the command
-        answers. A second ``submit`` before ``advance`` replaces the first.
+        """Take ``command.tau_total`` [N m] as the actuators' torque for the next
+        :meth:`advance`, without advancing time: the state stays the one the command answers.
+        A second ``submit`` before ``advance`` replaces the first. A torque beyond ``tau_max``
+        is refused or clipped (``torque_limit``).
 
         Raises:
             QpwipeValueError: the torque is not 7 finite numbers (nothing is changed then).
+            TorqueLimitError: a torque beyond ``tau_max`` with ``torque_limit="refuse"``:
+                nothing is changed, the actuators keep the last command taken.
             BackendError: the backend is closed.
         """
         if self._closed:
@@ -227,6 +276,15 @@ class MujocoBackend(Backend):
             raise QpwipeValueError(f"TorqueCommand.tau_total must have shape (7,), got {tau.shape}")
         # Python scalars: for 7 numbers this is several times cheaper than numpy ufunc calls.
         values = tau.tolist()
+        if self._refuse:
+            for i, limit in enumerate(self._tau_max_list):
+                v = values[i]
+                if not -limit <= v <= limit:  # NaN fails this too
+                    self._refuse_torque(values, i)
+            self._ctrl[:] = values
+            self._pending = True
+            self._pending_clipped = False
+            return
         clipped = False
         for i, limit in enumerate(self._tau_max_list):
             v = values[i]
@@ -284,14 +342,15 @@ class MujocoBackend(Backend):
             )
 
     def reset(self, q: NDArray[np.float64] | None = None) -> SimRobotState:
-        """Put the arm at rest at ``q`` [rad] (default :data:`qpwipe.robot.model.Q_HOME`), time 0.
+        """Put the arm at rest at ``q`` [rad] (default: the scene robot's home), time 0.
 
         The actuators are left holding the arm against gravity (``ctrl`` = gravity torque, clipped)
         until the first :meth:`write`, so ``f_ext`` and ``tau_J`` describe a held arm. The ink,
-        the wrench filter, the noise generator, the external wrench and the counters are reset.
+        the wrench filter, the noise generators, the external wrench and the counters are reset;
+        the estimated mode's observer restarts from its static estimate of the held arm.
         """
         self._check_open()
-        q = Q_HOME.copy() if q is None else finite_vector("q", q, N_JOINTS)
+        q = self._q_home.copy() if q is None else finite_vector("q", q, N_JOINTS)
         mujoco.mj_resetData(self.model, self.data)
         self._contact_on = True
         self._set_pair_enabled(True)
@@ -312,11 +371,11 @@ class MujocoBackend(Backend):
         self.cycles = 0
         self._pending = False
         self._pending_clipped = False
-        self._update_state(False, wipe=False)
+        self._update_state(False, wipe=False, prime=True)
         if self._gate_contact:
             self._gate()
             mujoco.mj_forward(self.model, self.data)
-            self._update_state(False, wipe=False)
+            self._update_state(False, wipe=False, prime=True)
         return self._state
 
     def close(self) -> None:
@@ -327,6 +386,7 @@ class MujocoBackend(Backend):
         del self._qpos, self._qvel, self._ctrl, self._act_force, self._bias
         del self._sensor, self._tool_pos, self._pad_xipos, self._xfrc
         self._friction.close()
+        self._estimator = None  # it holds views into the data
         self.data = None
 
     # ------------------------------------------------------------------ extras
@@ -345,6 +405,12 @@ class MujocoBackend(Backend):
     def pad_contact_normal_force_n(self) -> float:
         """True pressing force [N] of the pad on the board, along the board's inward normal."""
         return self._pad_force
+
+    @property
+    def contact_wrench(self) -> NDArray[np.float64]:
+        """True pad-board wrench [N, N m] of the last step, as :attr:`SimRobotState.contact_wrench`
+        (a copy)."""
+        return self._wrench.copy()
 
     @property
     def sim_time_s(self) -> float:
@@ -406,6 +472,17 @@ class MujocoBackend(Backend):
 
     # ------------------------------------------------------------------ internals
 
+    def _refuse_torque(self, values: list[float], joint: int) -> None:
+        """Raise for the torque of ``joint`` (index) in ``values`` [N m]."""
+        if not all(math.isfinite(v) for v in values):
+            raise QpwipeValueError(f"TorqueCommand.tau_total must be finite, got {values}")
+        limit = self._tau_max_list[joint]
+        raise TorqueLimitError(
+            f"MujocoBackend.submit at t = {self.data.time:.4f} s: joint {joint + 1} torque "
+            f"{values[joint]:.6g} N m is beyond its limit +-{limit} N m (tau_max); the command "
+            "was refused and nothing of it applied (the actuators keep the last command taken)"
+        )
+
     def _check_open(self) -> None:
         if self._closed:
             raise BackendError("MujocoBackend is closed")
@@ -450,7 +527,7 @@ class MujocoBackend(Backend):
         self._xfrc[4] = self._ext_torque[1] + r[2] * f[0] - r[0] * f[2]
         self._xfrc[5] = self._ext_torque[2] + r[0] * f[1] - r[1] * f[0]
 
-    def _update_state(self, clipped: bool, wipe: bool = True) -> None:
+    def _update_state(self, clipped: bool, wipe: bool = True, prime: bool = False) -> None:
         state = self._state
         state.t = self.data.time
         state.q[:] = self._qpos
@@ -480,7 +557,15 @@ class MujocoBackend(Backend):
         wrench = (fx, fy, fz, mx, my, mz)
         self._wrench[:] = wrench
 
-        if self._exact_sensor:
+        estimator = self._estimator
+        if estimator is not None:
+            if prime:  # a reset: no time has passed
+                estimator.reset(state.q, state.dq)
+            else:
+                estimator.update(state.q, state.dq)
+            self._tau_J[:] = estimator.tau_J
+            self._wrench_sensor.measure_into(estimator.wrench, state.f_ext)
+        elif self._exact_sensor:
             state.f_ext[:] = wrench
         else:
             self._wrench_sensor.measure_into(self._wrench, state.f_ext)

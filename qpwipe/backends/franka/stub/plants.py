@@ -24,7 +24,9 @@ def pinocchio_plant_factory(joint_damping: float = 0.0, substeps: int = 4) -> Pl
     from qpwipe.backends.pinocchio_sim import PinocchioBackend
 
     def factory(model: RobotModel) -> Backend:
-        return PinocchioBackend(model, joint_damping=joint_damping, substeps=substeps)
+        # the motors saturate; the stub checks the commanded torque itself first
+        return PinocchioBackend(model, joint_damping=joint_damping, substeps=substeps,
+                                torque_limit="clip")
 
     return factory
 
@@ -36,15 +38,18 @@ def _mujoco_backend_class() -> Any:
 
 
 def mujoco_plant_factory(model: RobotModel) -> Backend:
-    """The MuJoCo whiteboard scene, :class:`qpwipe.backends.mujoco.backend.MujocoBackend`, with the
-    model's wiping pad (default :class:`~qpwipe.backends.mujoco.config.SceneConfig` otherwise).
+    """The MuJoCo whiteboard scene, :class:`qpwipe.backends.mujoco.backend.MujocoBackend`, of the
+    model's robot with its wiping pad (default :class:`~qpwipe.backends.mujoco.config.SceneConfig`
+    otherwise).
 
     Raises:
         ImportError: the MuJoCo backend is not importable.
     """
     from qpwipe.backends.mujoco.config import SceneConfig
 
-    plant: Backend = _mujoco_backend_class()(SceneConfig(pad=model.pad))
+    # the motors saturate; the stub checks the commanded torque itself first
+    plant: Backend = _mujoco_backend_class()(SceneConfig(pad=model.pad, robot=model.name),
+                                             torque_limit="clip")
     return plant
 
 
