@@ -85,15 +85,20 @@ def test_outputs_are_written_and_readable(short_run) -> None:
 
 
 def test_true_force_metrics_equal_the_measured_ones_without_noise(short_run) -> None:
-    """With the ideal sensor (no noise, no filter) the measured pressing force is the
-    simulator's contact force along the normal, so both sets of figures agree."""
+    """With the ideal sensor (no noise, no filter) the measured wrench along the board's
+    normal is the simulator's contact force, so both sets of figures agree: to rounding but
+    for the probed normal the controller measures along, 0.03 deg from the board's here (a
+    share of 5e-4 of the friction's 5 N)."""
     result, out = short_run
     m = result.metrics
     log = np.load(out / "log.npz")
     assert m["true_force_known"] is True
-    np.testing.assert_allclose(log["f_true"], np.maximum(log["f_meas"], 0.0), rtol=0, atol=1e-9)
+    n = log["board_rotation"][:, 2]  # the simulator's board
+    along = np.maximum(-(log["f_ext"][:, :3] @ n), 0.0)
+    np.testing.assert_allclose(log["f_true"], along, rtol=0, atol=1e-9)
+    assert m["board_estimate"]["error"]["tilt_deg"] < 0.1
     for name in ("force_rms_error", "force_max", "force_mean", "force_std"):
-        assert m[f"{name}_n"] == pytest.approx(m[f"{name}_measured_n"], abs=1e-9), name
+        assert m[f"{name}_n"] == pytest.approx(m[f"{name}_measured_n"], abs=5e-3), name
 
 
 def test_true_force_metric_differs_from_the_measured_one_under_noise(tmp_path) -> None:
