@@ -232,13 +232,15 @@ def _run_until(behaviour: WipingBehaviour, plant, stop, max_cycles: int = 30_000
 
 
 def test_probes_off_their_plane_or_a_tilt_beyond_the_plan_fault(robot) -> None:
-    """Four probes in a square, one on a 6 mm bump: the touches are about 6/4 = 1.5 mm (RMS)
-    off their plane (numpy's least squares on the touches), a fault; a board tilted 4 deg with
+    """Four probes in a square, the last on a 6 mm bump: the touches are about 6/4 = 1.5 mm
+    (RMS) off their plane (numpy's least squares on the touches), a fault. (A bump under an
+    earlier probe tilts the plane the later moves are planned over, and a move in the air runs
+    into the board: the missing-force guard ends that one.) Then a board tilted 4 deg with
     moves planned for 2.9 deg: a fault naming the tilt. Both before any stroke, the controller
     left out of contact."""
     four = dataclasses.replace(SHORT, probe_points=4)
     behaviour = WipingBehaviour(Controller(robot), TOLD, four)
-    bump_at = behaviour.probing.points[1]
+    bump_at = behaviour.probing.points[3]
     plant = PinocchioBackend(robot, environment=_plane_env(TOLD, (bump_at[0], bump_at[1],
                                                                   0.006)), substeps=4)
     _run_until(behaviour, plant, lambda b: False)

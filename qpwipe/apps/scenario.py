@@ -11,6 +11,8 @@ Sections and the dataclass each one fills:
 ``[scene]``        :class:`qpwipe.backends.mujoco.config.SceneConfig` (where the board really is
                    in the simulation, contact, damping, substeps)
 ``[pad]``          :class:`qpwipe.robot.model.PadGeometry` (shared by the controller and the sim)
+``[ink]``          :class:`qpwipe.apps.ink_section.InkConfig` (what is written on the board: the
+                   default annulus, a rectangle, polygons or an image; the grid's cell)
 ``[perturbation]`` :class:`qpwipe.backends.mujoco.config.Perturbation` (sim robot against the model)
 ``[sensor]``       :class:`qpwipe.backends.mujoco.config.ForceSensorConfig` (f_ext: ideal or
                    estimated, noise, filter)
@@ -57,6 +59,7 @@ from typing import Any
 import numpy as np
 
 from qpwipe._validation import finite_matrix, finite_vector
+from qpwipe.apps.ink_section import InkConfig, ink_mask, resolve_image, scene_with_ink
 from qpwipe.apps.toml_types import check_fields
 from qpwipe.backends.mujoco.config import ForceSensorConfig, Perturbation, SceneConfig
 from qpwipe.baselines.impedance import ImpedanceConfig
@@ -240,6 +243,7 @@ class Scenario:
     impedance: ImpedanceConfig = field(default_factory=lambda: ImpedanceConfig(
         translational_stiffness=250.0))
     scene: SceneConfig = field(default_factory=SceneConfig)
+    ink: InkConfig = field(default_factory=InkConfig)
     sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
     run: RunConfig = field(default_factory=RunConfig)
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
@@ -274,6 +278,7 @@ _SECTIONS: dict[str, type] = {
     "impedance": ImpedanceConfig,
     "scene": SceneConfig,
     "pad": PadGeometry,
+    "ink": InkConfig,
     "perturbation": Perturbation,
     "sensor": ForceSensorConfig,
     "run": RunConfig,
@@ -287,7 +292,10 @@ _NESTED = {
     ("scene", "pad"): "pad",
     ("scene", "perturbation"): "perturbation",
 }
-_SKIPPED = {("scene", "ink_area"), ("scene", "robot")}  # scene.robot is [robot] model
+_SKIPPED = {("scene", "ink_area"), ("scene", "ink_mask"), ("scene", "ink_cell_m"),
+            ("scene", "robot")}
+"""Scene fields a file does not set: the ink comes from ``[ink]`` (its cell side too),
+``scene.robot`` is ``[robot] model``."""
 
 
 def _fields(section: str) -> dict[str, dataclasses.Field[Any]]:
@@ -371,18 +379,23 @@ def _build(section: str, values: dict[str, Any], problems: Problems,
     def keys_of(values: dict[str, Any]) -> str:
         return ", ".join(f"{section}.{k}" for k in values) or f"[{section}]"
 
-    rest = dict(converted)
+    alone: dict[str, str] = {}
     for key, value in converted.items():
-        _, alone = attempt({key: value})
-        if alone is not None:
-            problems.add(f"{section}.{key}", str(alone))
-            del rest[key]
-    if len(rest) == len(converted):  # no key fails alone: they fail together
+        _, failure = attempt({key: value})
+        if failure is not None:
+            alone[key] = str(failure)
+    if str(error) not in alone.values():
+        # the values fail together (a key that fails alone only for want of the others, as
+        # a shape without its size, is not to blame on its own)
         problems.add(keys_of(converted), str(error))
-    else:
-        _, together = attempt(rest)
-        if together is not None:
-            problems.add(keys_of(rest), str(together))
+        return None
+    rest = dict(converted)
+    for key, message in alone.items():
+        problems.add(f"{section}.{key}", message)
+        del rest[key]
+    _, together = attempt(rest)
+    if together is not None:
+        problems.add(keys_of(rest), str(together))
     return None
 
 
@@ -411,6 +424,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "the scenario") -> Sc
     impedance_values.setdefault("translational_stiffness", 250.0)
     robot = _build("robot", get("robot"), problems)
     robot_name = (robot or RobotConfig()).model
+    ink = _build("ink", get("ink"), problems)
     # a nested section that failed is replaced by its defaults, so that its parent's own
     # keys are still checked
     board = _build("board", get("board"), problems)
@@ -426,7 +440,9 @@ def scenario_from_dict(data: dict[str, Any], source: str = "the scenario") -> Sc
         "impedance": _build("impedance", impedance_values, problems),
         "scene": _build("scene", scene_values, problems,
                         {"pad": pad or PadGeometry(),
-                         "perturbation": perturbation or Perturbation(), "robot": robot_name}),
+                         "perturbation": perturbation or Perturbation(), "robot": robot_name,
+                         "ink_cell_m": (ink or InkConfig()).cell_m}),
+        "ink": ink,
         "sensor": _build("sensor", get("sensor"), problems),
         "run": _build("run", get("run"), problems),
         "realtime": _build("realtime", get("realtime"), problems),
@@ -443,7 +459,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "the scenario") -> Sc
         except (QpwipeValueError, TypeError, ValueError):
             task = None
     if (task is not None and built["scene"] is not None and pad is not None
-            and robot is not None and board is not None):
+            and robot is not None and ink is not None and board is not None):
         # the motion's checks need the task, the board, the pad and the robot, not the other
         # sections
         defaults = Scenario(scene=SceneConfig(robot=robot_name), robot=robot)
@@ -472,7 +488,22 @@ def load_scenario(path: str | Path | None) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
+    if isinstance(data.get("ink"), dict):  # an image path is relative to the file
+        data["ink"] = resolve_image(data["ink"], p.resolve().parent)
     return scenario_from_dict(data, source=str(p))
+
+
+def scenario_ink_scene(scenario: Scenario) -> SceneConfig:
+    """The scenario's scene with the ``[ink]`` mask as its ink
+    (:func:`qpwipe.apps.ink_section.scene_with_ink`): what the simulator is built from.
+
+    Raises:
+        ConfigError: naming ``[ink]``: a shape that cannot be made, or ink off the board.
+    """
+    try:
+        return scene_with_ink(scenario.scene, ink_mask(scenario.ink, scenario.scene.pad.radius_m))
+    except QpwipeValueError as exc:
+        raise ConfigError(f"[ink] invalid value: {exc}") from exc
 
 
 def _check_forces(task: Any, controller: Any, problems: Problems) -> None:
@@ -521,11 +552,13 @@ def check_feasibility(scenario: Scenario, problems: Problems | None = None) -> N
     """Reject physically impossible settings before anything moves.
 
     * the force rules (:func:`_check_forces`);
-    * the circle must lie on the board (the told one, of ``[scene] board_size``, with the
-      pad);
-    * every planned motion within the robot's joint velocity and torque limits, with the
+    * the ``[ink]`` shape must be readable and lie on the board (the simulated one);
+    * with the circle pattern: the circle must lie on the board (the told one, of
+      ``[scene] board_size``, with the pad), and every planned motion within the robot's
+      joint position, velocity and torque limits, with the
       pressing force, along the planned trajectory
-      (:func:`qpwipe.apps.feasibility.check_planned_motion`).
+      (:func:`qpwipe.apps.feasibility.check_planned_motion`); a coverage pattern's plan is
+      checked when the job makes it (it needs the ink's planner, 0.2-4 s).
 
     Args:
         problems: Add the problems here (nothing raised); None: raise them.
@@ -542,8 +575,15 @@ def check_feasibility(scenario: Scenario, problems: Problems | None = None) -> N
 
 
 def _check_motion(scenario: Scenario, problems: Problems) -> None:
-    """The circle on the board, then the planned motions within the robot's limits."""
+    """The ink on the board; with the circle pattern, the circle on the (told) board, then
+    the planned motions within the robot's limits."""
+    try:
+        scenario_ink_scene(scenario)
+    except ConfigError as exc:
+        problems.add("[ink]", str(exc).removeprefix("[ink] "))
     task, scene, told = scenario.task, scenario.scene, scenario.board
+    if task.pattern != "circle":
+        return
     R = np.array(told.rotation, dtype=float)
     n = R[:, 2]
     board_c = np.array(told.center, dtype=float)
@@ -614,6 +654,7 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, dict[str, Any]]:
         "impedance": table(scenario.impedance, "impedance"),
         "scene": table(scenario.scene, "scene"),
         "pad": table(scenario.scene.pad, "pad"),
+        "ink": table(scenario.ink, "ink"),
         "perturbation": table(scenario.scene.perturbation, "perturbation"),
         "sensor": table(scenario.sensor, "sensor"),
         "output": table(scenario.output, "output"),
@@ -648,6 +689,11 @@ def scenario_to_toml(scenario: Scenario | None = None) -> str:
 
 
 _SECTION_NOTES = {
+    "ink": (
+        "# the default annulus; or shape = \"rectangle\" (center_m, size_m, angle_rad),",
+        "# \"polygons\" (polygons = [[[x, y], ...], ...]), \"image\" (image = \"board.png\",",
+        "# relative to this file; size_m, origin_m, threshold); board frame, m",
+    ),
     "realtime": (
         "# also: cpus = [1] (pin the loop's thread), fifo_priority = 80 (SCHED_FIFO); a measure",
         "# the process may not take is reported and the run goes on (strict = true: an error)",

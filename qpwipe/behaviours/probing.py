@@ -50,6 +50,7 @@ Base frame, m, s, N, rad.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,19 +84,24 @@ _PATH_SAMPLES = 257
 """Points of the path :func:`choose_probe_points` chooses from."""
 
 
-def choose_probe_points(path: ArcLengthPath, time_law: TimeLaw, count: int) -> FloatArray:
+def choose_probe_points(path: ArcLengthPath, time_law: TimeLaw, count: int,
+                        others: Sequence[tuple[ArcLengthPath, TimeLaw]] = ()) -> FloatArray:
     """Where to touch the board: ``count`` points of ``path`` (base frame) between its time
-    law's start and goal, in the order to visit them, the path's start point last (the module
+    law's start and goal, or of the ``others`` (a coverage plan's further passes, each with
+    its time law), in the order to visit them, the path's start point last (the module
     docstring says how they are chosen).
 
     Raises:
-        QpwipeValueError: ``count`` below 3, or a path whose points lie within
+        QpwipeValueError: ``count`` below 3, or paths whose points lie within
             :data:`MIN_PROBE_SPREAD_M` of a line.
     """
     if count < 3:
         raise QpwipeValueError(f"a plane takes at least 3 probes, got {count}")
-    s = np.linspace(float(time_law.q_i), float(time_law.q_f), _PATH_SAMPLES)
-    points = np.asarray(path.position(s), dtype=float)
+    sampled = []
+    for each, law in ((path, time_law), *others):
+        s = np.linspace(float(law.q_i), float(law.q_f), _PATH_SAMPLES)
+        sampled.append(np.asarray(each.position(s), dtype=float).reshape(-1, 3))
+    points = np.concatenate(sampled)
     chosen = [0]
     for k in range(1, count):
         if k == 2:
