@@ -1,7 +1,9 @@
 """The main job: run the wiping task on a backend, log every cycle, and report how it went.
 
-:func:`run_wipe` builds the robot model, the controller (QP or impedance baseline), the wiping
-behaviour and the backend from a :class:`~qpwipe.apps.scenario.Scenario`, runs the task through
+:func:`run_wipe` builds the robot model, the controller (QP or impedance baseline), the coverage
+plan of ``[task] pattern`` over the ``[ink]`` (:func:`~qpwipe.apps.wipe.plan.scenario_plan`),
+the wiping behaviour and the backend (the simulator's ink grid on the same ink mask) from a
+:class:`~qpwipe.apps.scenario.Scenario`, runs the task through
 :class:`~qpwipe.realtime.loop.ControlLoop` (lockstep as fast as possible, or paced at 1 kHz),
 logs every cycle (:class:`~qpwipe.apps.wipe.log.WipeLog`) and writes into the output folder:
 
@@ -11,8 +13,11 @@ logs every cycle (:class:`~qpwipe.apps.wipe.log.WipeLog`) and writes into the ou
   of it (it stays when the process died before, or when it could not be written);
 * ``log.npz``: every cycle's time, phase, q, dq, tau, tool position desired and actual, force
   desired, measured and (in simulation) true, solver status and solve time; the board's pose
-  (``board_center`` [m] and ``board_rotation``, base frame); with a simulator's ink, each inked
-  cell's centre (``ink_cells_xy`` [m], board frame), side (``ink_cell_m``) and first-wiped time
+  (``board_center`` [m] and ``board_rotation``, base frame: the simulator's own board, the
+  told one on a robot), the told board's (``told_board_center``, ``told_board_rotation``) and,
+  after probing, the estimated board's (``estimated_board_center``,
+  ``estimated_board_rotation``); with a simulator's ink, each inked cell's centre
+  (``ink_cells_xy`` [m], board frame), side (``ink_cell_m``) and first-wiped time
   (``ink_wiped_t`` [s], NaN for never), so a renderer needs no simulator to draw the ink;
 * ``metrics.json``: the figures of merit (see :func:`~qpwipe.apps.wipe.metrics.compute_metrics`),
   written before the log and the figures;
@@ -48,10 +53,18 @@ from qpwipe.apps.files import (
     write_json,
     write_npz,
 )
-from qpwipe.apps.scenario import Scenario, scenario_to_toml
+from qpwipe.apps.scenario import Scenario, scenario_ink_scene, scenario_to_toml
+from qpwipe.apps.wipe.ink_metrics import cleaning_metrics
 from qpwipe.apps.wipe.log import WipeLog
 from qpwipe.apps.wipe.log_stream import STREAM_NAME, LogStream
-from qpwipe.apps.wipe.metrics import check_targets, command_losses, compute_metrics, targets_for
+from qpwipe.apps.wipe.metrics import (
+    board_estimate_metrics,
+    check_targets,
+    command_losses,
+    compute_metrics,
+    targets_for,
+)
+from qpwipe.apps.wipe.plan import scenario_plan
 from qpwipe.backends.base import Backend
 from qpwipe.baselines.impedance import ImpedanceController
 from qpwipe.behaviours.wiping import Board, Phase, WipingBehaviour
@@ -89,12 +102,13 @@ class WipeResult:
 
 
 def make_backend(scenario: Scenario, robot: RobotModel | None = None) -> Backend:
-    """The backend a scenario asks for (``run.backend``); a Franka robot is checked against
-    ``robot`` (default: the scenario's ``[robot]`` model with its pad) before anything moves."""
+    """The backend a scenario asks for (``run.backend``); the simulator's ink is the
+    ``[ink]`` mask; a Franka robot is checked against ``robot`` (default: the scenario's
+    ``[robot]`` model with its pad) before anything moves."""
     if scenario.run.backend == "sim":
         from qpwipe.backends.mujoco.backend import MujocoBackend
 
-        return MujocoBackend(scenario.scene, scenario.sensor)
+        return MujocoBackend(scenario_ink_scene(scenario), scenario.sensor)
     from qpwipe.backends.franka.backend import FrankaBackend
 
     mode: Literal["ignore", "enforce"] = (
@@ -112,15 +126,16 @@ def make_controller(scenario: Scenario, robot: RobotModel) -> Controller | Imped
     return Controller(robot, scenario.controller)
 
 
-def _board_from(backend: Backend, scenario: Scenario) -> Board:
+def true_board(backend: Backend | None) -> Board | None:
+    """Where the board really is: a simulator's own board (``board_surface_point``,
+    ``board_rotation``), None for a robot, which does not know."""
     point = getattr(backend, "board_surface_point", None)
     rotation = getattr(backend, "board_rotation", None)
-    if point is not None and rotation is not None:
-        p = np.asarray(point, dtype=float)
-        return Board((float(p[0]), float(p[1]), float(p[2])),
-                     tuple(tuple(r) for r in np.asarray(rotation).tolist()))
-    c = scenario.scene.board_center
-    return Board((c[0], c[1], c[2]), tuple(scenario.scene.board_rotation))
+    if point is None or rotation is None:
+        return None
+    p = np.asarray(point, dtype=float)
+    return Board((float(p[0]), float(p[1]), float(p[2])),
+                 tuple(tuple(float(v) for v in r) for r in np.asarray(rotation).tolist()))
 
 
 def run_wipe(
@@ -158,6 +173,13 @@ def run_wipe(
             too little room); raised before the backend is built and anything moves.
     """
     scenario = scenario if scenario is not None else Scenario()
+    plan = scenario_plan(scenario)  # before anything is built: a pattern that cannot fit
+    if plan is not None and progress is not None:
+        kinds = [t.kind for t in plan.transitions]
+        progress(f"  plan: {plan.pattern}, {len(plan.passes)} pass(es), "
+                 f"{kinds.count('slide')} slide(s), {kinds.count('lift')} lift(s), "
+                 f"{plan.contact_length_m:.3f} m in contact, {plan.planned_time_s():.2f} s "
+                 f"(lower bound {plan.time_lower_bound_s():.2f} s)")
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         prepare_output_folder(out)
@@ -172,8 +194,10 @@ def run_wipe(
     stream: LogStream | None = None
     output_errors: list[str] = []
     try:
-        board = _board_from(backend, scenario)
-        behaviour = WipingBehaviour(controller, board, scenario.task)
+        # the behaviour gets the board it is told about; the simulator's own is only for the
+        # figures of merit
+        real = true_board(backend)
+        behaviour = WipingBehaviour(controller, scenario.board.board(), scenario.task, plan=plan)
         limit_s = scenario.run.max_duration_s or behaviour.expected_duration_s
         capacity = math.ceil(limit_s / backend.period_s) + 10
         log = WipeLog(capacity, behaviour,
@@ -240,11 +264,16 @@ def run_wipe(
                                    f"the run was stopped ({interrupted or 'at its end'})")
                     if progress is not None:
                         progress(f"  log stream failed: {stream.error}; run stopped")
-            metrics = compute_metrics(log, behaviour, robot, backend.period_s)
+            metrics = compute_metrics(log, behaviour, robot, backend.period_s,
+                                      board_normal=None if real is None else real.normal)
+            metrics["board_estimate"] = board_estimate_metrics(behaviour, real)
             if log.has_coverage:
                 # the board after the last step: the log's rows hold the state each command
                 # answered, before its step
                 metrics["coverage"] = float(backend.coverage)  # type: ignore[attr-defined]
+            metrics.update(cleaning_metrics(log.arrays(), behaviour,
+                                            getattr(backend, "ink", None),
+                                            scenario.scene.pad.radius_m))
             metrics["wall_time_s"] = time.perf_counter() - wall_start
             metrics["controller"] = scenario.run.controller
             metrics["backend"] = scenario.run.backend
@@ -325,9 +354,15 @@ def write_outputs(out: Path, scenario: Scenario, log: WipeLog, metrics: dict[str
     arrays = log.arrays()
     arrays["phase_names"] = np.array([p.name for p in Phase])
     arrays["status_names"] = np.array([s.value for s in SolveStatus])
-    board = log.behaviour.board
+    behaviour = log.behaviour
+    board = true_board(backend) or behaviour.board  # the ink's board in a simulation
     arrays["board_center"] = board.point
     arrays["board_rotation"] = board.R
+    arrays["told_board_center"] = behaviour.board.point
+    arrays["told_board_rotation"] = behaviour.board.R
+    if behaviour.board_estimate is not None:
+        arrays["estimated_board_center"] = behaviour.board_estimate.board.point
+        arrays["estimated_board_rotation"] = behaviour.board_estimate.board.R
     ink = getattr(backend, "ink", None)
     if ink is not None:
         arrays["ink_cells_xy"] = ink.cell_centers()
