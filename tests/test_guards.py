@@ -445,7 +445,12 @@ def assert_clear_of_every_bound(metrics: dict, log, behaviour: WipingBehaviour) 
     cfg, a, n = behaviour.config, log.arrays(), behaviour.normal
     error = a["p_des"] - a["p_act"]
     assert np.linalg.norm(error, axis=1).max() < 0.1 * cfg.guard_tracking_error_m
-    blocked = np.minimum((behaviour.board.point - a["p_des"]) @ n, -(error @ n))
+    # the missing-force guard's board: the told one until the probes found it, then the
+    # estimate (the stroke's plane, the pad's face at the contact threshold)
+    told, found = behaviour.board, behaviour.surface
+    past_board = np.where(a["phase"] >= int(Phase.DESCEND), (found.point - a["p_des"]) @ n,
+                          (told.point - a["p_des"]) @ told.normal)
+    blocked = np.minimum(past_board, -(error @ n))
     no_force = a["f_meas"] < cfg.contact_threshold_n
     assert blocked[no_force].max() < 0.5 * cfg.guard_missing_force_depth_m
     assert a["f_meas"].max() < 0.5 * behaviour.sink.max_force_n

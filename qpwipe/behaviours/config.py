@@ -49,7 +49,10 @@ class WipingConfig:
             board told to the behaviour is only roughly where it is (0: trust the told board,
             no probes; else at least 3). :mod:`qpwipe.behaviours.probing` says how they are
             placed and why.
-        probe_speed_m_s: Speed of a probe's descent toward the board [m/s].
+        probe_speed_m_s: Speed of a probe's descent toward the board [m/s]. 0.015: with a
+            force reading stuck at 0 N, the missing-force guard ends a probe with the pad
+            pressing 12.0 N in MuJoCo, under 1.5 times the default wipe force (17.2 N at
+            0.03 m/s, ``tests/test_guards.py``).
         probe_clearance_m: Height [m] kept above the highest the board can be between two
             probes (and above the estimated plane at the stroke's start), on top of the tilt
             allowance.
@@ -108,7 +111,7 @@ class WipingConfig:
     release_threshold_n: float = 1.0
     done_hold_s: float = 0.5
     probe_points: int = 3
-    probe_speed_m_s: float = 0.03
+    probe_speed_m_s: float = 0.015
     probe_clearance_m: float = 0.005
     probe_max_tilt_rad: float = 0.1396  # 8 deg: 5 deg about both x and y is 7.1 deg
     pattern: str = "circle"
