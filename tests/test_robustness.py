@@ -3,12 +3,14 @@ rows run in this process."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from qpwipe.apps.scenario import Scenario
@@ -203,7 +205,7 @@ def test_the_default_grid() -> None:
     assert extras["joint-friction-0.5"].scene.perturbation.frictionloss == (0.5,) * 7
     noisy = extras["noise-1N-estimated"].sensor
     assert (noisy.mode, noisy.force_noise_std_n) == ("estimated", 1.0)
-    assert len(rows) == 40
+    assert len(rows) == 46
     sweep = grid_rows(load_grid("sweep"), refusals=False)
     assert [r.name for r in sweep] == ["mu0.1", "mu0.3", "mu0.5", "mu0.8", "mass-0.9",
                                        "mass-1.1", "speed-2"]
@@ -212,19 +214,29 @@ def test_the_default_grid() -> None:
     assert {r.scenario.robot.model for r in sweep} == {"panda"}  # the seed's arm
 
 
-def test_the_default_grids_commented_rows_parse_or_name_the_key_still_missing() -> None:
-    text = builtin_grid_text("default")
-    block = text[text.index("# [[row]]"):]
-    enabled = text[:text.index("# [[row]]")] + "\n".join(
-        line[2:] if line.startswith("# ") else line for line in block.splitlines())
-    names = re.findall(r'name = "([^"]+)"', block)
-    assert names == ["board-up-15mm", "board-down-15mm", "board-tilt+5deg", "board-tilt-5deg"]
-    try:
-        rows = grid_rows(parse_grid(enabled), refusals=False)
-    except ConfigError as exc:  # a key another change adds is not in the scenario yet
-        assert re.search(r"unknown key board\.(center|rotation)", str(exc)), exc
-    else:
-        assert [r.name for r in rows[-4:]] == names
+def test_the_default_grids_board_rows_move_the_real_board_not_the_told_one() -> None:
+    """Every board row tells the robot the nominal pose and moves the simulated board: 15 mm
+    up or down along the normal, or 5 deg about the told board's x or y axis (the angle
+    between the normals read back from the matrices)."""
+    rows = {r.name: r.scenario for r in grid_rows(load_grid(), refusals=False)
+            if r.name.startswith("board-")}
+    assert sorted(rows) == ["board-down-15mm", "board-tilt-x+5deg", "board-tilt-x-5deg",
+                            "board-tilt-y+5deg", "board-tilt-y-5deg", "board-up-15mm"]
+    nominal = Scenario()
+    for name, scenario in rows.items():
+        assert scenario.board == nominal.board, name
+        assert scenario.task == dataclasses.replace(nominal.task, laps=1), name
+        real = np.array(scenario.scene.board_rotation)
+        np.testing.assert_allclose(real @ real.T, np.eye(3), atol=1e-12)
+        tilt = math.degrees(math.acos(float(real[2, 2])))
+        dz = (scenario.scene.board_center[2] - nominal.board.center[2]) * 1e3
+        if "tilt" in name:
+            assert tilt == pytest.approx(5.0, abs=1e-9) and dz == 0.0, name
+            axis = name.split("-")[2][0]  # the in-plane axis the normal turns about
+            assert abs(real[2, 0 if axis == "y" else 1]) == pytest.approx(math.sin(
+                math.radians(5.0)), abs=1e-12), name
+        else:
+            assert tilt == 0.0 and dz == pytest.approx(15.0 if "up" in name else -15.0), name
 
 
 # ------------------------------------------------------------------ the targets
@@ -389,6 +401,64 @@ def test_the_dask_path_gives_the_rows_of_the_in_process_path(tmp_path: Path) -> 
     assert "## qp: 3 of 4 pass" in md and "| mu0.4 | 0.4 |" in md
 
 
+# The CI subset of the default grid: its hardest friction (1.0) at 10 and 20 N, 20 N at twice
+# the speed, and a board 15 mm lower than told and tilted 5 deg about an in-plane axis 30 deg
+# from x (neither axis of the default grid's tilt rows), on the tiny task. Rotation: Rodrigues'
+# formula for 5 deg about (cos 30, sin 30, 0).
+_TILT = 0.0872664626  # 5 deg [rad]
+_UX, _UY = math.cos(math.pi / 6), math.sin(math.pi / 6)
+_C, _S = math.cos(_TILT), math.sin(_TILT)
+_TILTED = [[_C + _UX * _UX * (1 - _C), _UX * _UY * (1 - _C), _UY * _S],
+           [_UX * _UY * (1 - _C), _C + _UY * _UY * (1 - _C), -_UX * _S],
+           [-_UY * _S, _UX * _S, _C]]
+_TILTED_SET = f"scene.board_rotation = {_TILTED}"
+CI_SUBSET = TINY_BASE + f"""
+[[axis]]
+key = "scene.board_friction"
+label = "mu"
+values = [1.0]
+
+[[axis]]
+key = "task.wipe_force_n"
+label = "F"
+values = [10.0, 20.0]
+
+[[row]]
+name = "mu1-F20-speed2"
+set = {{ scene.board_friction = 1.0, task.wipe_force_n = 20.0, speed = 2.0 }}
+
+[[row]]
+name = "mu1-board-down-15mm-tilt-5deg"
+set = {{ scene.board_friction = 1.0, scene.board_center = [0.5, 0.0, 0.005], {_TILTED_SET} }}
+"""
+
+
+def test_the_ci_subset_of_the_default_grid_meets_the_targets(tmp_path: Path) -> None:
+    """Friction 1.0 at 10 and 20 N, 20 N at twice the speed, and a board lower and tilted
+    from the told one, one lap of the tiny task each, in this process: every target met
+    (the true force's error), the board found within 1 mm and 0.2 deg."""
+    grid = parse_grid(CI_SUBSET, "ci-subset")
+    rows = grid_rows(grid)
+    assert {r.scenario.scene.board_friction for r in rows} == {1.0}
+    tilted = rows[-1].scenario
+    assert tilted.board.center == (0.5, 0.0, 0.02)  # told the nominal pose
+    assert tilted.scene.board_center == (0.5, 0.0, 0.005)
+    result = run_robustness(grid, tmp_path / "ci", ("qp",), in_process=True, figures=False)
+    assert [r["id"] for r in result.rows] == ["qp-mu1-F10", "qp-mu1-F20", "qp-mu1-F20-speed2",
+                                              "qp-mu1-board-down-15mm-tilt-5deg"]
+    for row in result.rows:
+        assert row["status"] == "ok", (row["id"], row["status"])
+        assert row["passed"], (row["id"], {k: c for k, c in row["checks"].items()
+                                            if not c["ok"]})
+        assert row["force_source"] == "true"
+    estimate = result.rows[-1]["metrics"]["board_estimate"]
+    assert estimate["true"]["height_mm"] == pytest.approx(-15.0, abs=1e-6)
+    assert estimate["true"]["tilt_deg"] == pytest.approx(5.0, abs=1e-6)
+    assert abs(estimate["error"]["height_mm"]) < 1.0
+    assert estimate["error"]["tilt_deg"] < 0.2
+    assert result.counts["qp"] == {"passed": 4, "finished": 4, "total": 4}
+
+
 def test_an_existing_cluster_runs_the_rows(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     grid = parse_grid(TINY_BASE + '[[row]]\nname = "short"\nset = { run.max_duration_s = 0.3 }\n')
@@ -432,7 +502,7 @@ def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert main(["robustness", "--print-grid"]) == 0
     printed = capsys.readouterr().out
     assert printed == builtin_grid_text("default")
-    assert len(grid_rows(parse_grid(printed), refusals=False)) == 40
+    assert len(grid_rows(parse_grid(printed), refusals=False)) == 46
     bad = tmp_path / "bad.toml"
     bad.write_text('[[axis]]\nkey = "scene.board_colour"\nvalues = [1]\n')
     assert main(["robustness", "--grid", str(bad), "--out", str(tmp_path / "o")]) == 2
