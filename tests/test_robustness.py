@@ -383,7 +383,9 @@ def test_the_dask_path_gives_the_rows_of_the_in_process_path(tmp_path: Path) -> 
     by_id = {r["id"]: r for r in dask.rows}
     assert [r["status"] for r in dask.rows] == ["ok", "ok", "ok", "incomplete"]
     assert by_id["qp-mu0.1"]["passed"] and by_id["qp-mu0.4"]["passed"]
-    assert by_id["qp-cut-short"]["missed"][-1] == "completed"  # stopped in WIPE at 2.5 s
+    assert by_id["qp-cut-short"]["missed"][-1] == "completed"  # stopped at 2.5 s, probing
+    assert "PROBE" in by_id["qp-cut-short"]["metrics"]["phases"]
+    assert "WIPE" not in by_id["qp-cut-short"]["metrics"]["phases"]
     # the 20 N row is held to 2 N of force error and a 30 N approach peak
     assert by_id["qp-fast-20N"]["checks"]["force_rms_error"]["bound"] == 2.0
     assert by_id["qp-fast-20N"]["checks"]["approach_peak_force"]["bound"] == 30.0
