@@ -62,9 +62,11 @@ def test_a_raster_over_a_rectangle_meets_the_targets(raster_run) -> None:
     assert m["plan_time_lower_bound_s"] == pytest.approx(plan.time_lower_bound_s())
     assert 0.0 < m["time_to_clean_s"] <= 1.3 * m["plan_time_lower_bound_s"]
     assert m["path_length_m"] == pytest.approx(plan.contact_length_m, rel=1e-12)
-    # the phases of one pass: a raster cell of a rectangle is a single boustrophedon
+    # the phases of one pass: a raster cell of a rectangle is a single boustrophedon, the
+    # board probed first (at points of the raster's lines)
     phases = [p for p, _ in sorted(result.behaviour.phase_starts.items(), key=lambda i: i[1])]
-    assert phases == ["APPROACH", "DESCEND", "WIPE", "RETRACT", "RETURN", "DONE"]
+    assert phases == ["APPROACH", "PROBE", "DESCEND", "WIPE", "RETRACT", "RETURN", "DONE"]
+    assert m["board_estimate"]["error"]["tilt_deg"] < 0.1
 
 
 def test_the_simulator_and_the_planner_count_the_same_cells(raster_run) -> None:
@@ -116,7 +118,10 @@ def _run_blobs(kind: str, monkeypatch):
     import qpwipe.motion.trajectory
 
     mask = _two_blobs()
-    config = WipingConfig(pattern="raster", retract_distance_m=0.02, **FAST_MOVES)
+    # the two blobs' passes lie on one line, which cannot show the board's tilt about it: no
+    # probes (the told board is the simulator's)
+    config = WipingConfig(pattern="raster", retract_distance_m=0.02, probe_points=0,
+                          **FAST_MOVES)
     costs = TransitionCosts(lift_time_s=0.0 if kind == "lift" else 1e3)
     plan = plan_coverage(mask, "raster", coverage_limits(config), coverage_settings(config),
                          costs)
@@ -213,7 +218,11 @@ def test_the_plan_argument_is_checked() -> None:
         WipingBehaviour(controller, Board(), plan="raster")  # type: ignore[arg-type]
     with pytest.raises(QpwipeValueError, match="'raster' and 'spiral'"):
         plan_wipe(mask, WipingConfig())
-    behaviour = WipingBehaviour(controller, Board(), WipingConfig(pattern="raster"), plan=plan)
+    # one raster line over a 5 cm wide strip: probes along it cannot find the tilt about it
+    with pytest.raises(QpwipeValueError, match=r"within 10\.0 mm of a line .* probe_points = 0"):
+        WipingBehaviour(controller, Board(), WipingConfig(pattern="raster"), plan=plan)
+    behaviour = WipingBehaviour(controller, Board(), WipingConfig(pattern="raster",
+                                                                  probe_points=0), plan=plan)
     assert len(behaviour.passes) == len(plan.passes)
     assert len(behaviour.links) == len(plan.passes) - 1
     # the first stroke starts at the plan's first point, in the base frame

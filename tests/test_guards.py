@@ -30,6 +30,7 @@ from qpwipe.behaviours.guards import (
     TrackingGuard,
     VelocityGuard,
 )
+from qpwipe.behaviours.wiping import Phase
 from qpwipe.control.controller import Controller, ControllerConfig
 from qpwipe.errors import QpwipeValueError
 from qpwipe.realtime.loop import ControlLoop, LoopConfig
@@ -372,7 +373,8 @@ def test_a_push_off_the_path_faults_on_the_tracking_error(robot) -> None:
         elif wipe_start is not None and state.t >= wipe_start + 0.8:
             sim.apply_external_wrench(np.array([0.0, 60.0, 0.0]))
 
-    run = guarded_run(behaviour, sim, sim, max_s=8.0, each_cycle=push)
+    # the probes first (WIPE from about 8.5 s)
+    run = guarded_run(behaviour, sim, sim, max_s=12.0, each_cycle=push)
     reason = behaviour.fault_reason
     assert reason is not None and reason.startswith("tracking guard"), reason
     a = run.arrays()
