@@ -11,8 +11,8 @@ from qpwipe.errors import QpwipeValueError
 __all__ = ["MAX_PROBE_POINTS", "PATTERNS", "WipingConfig"]
 
 MAX_PROBE_POINTS = 8
-"""The most touches :attr:`WipingConfig.probe_points` allows (each after the first costs about
-2.3 s on the default circle)."""
+"""The most touches :attr:`WipingConfig.probe_points` allows (each costs a descent at
+``probe_speed_m_s``, a lift and a move: the three of the default circle take 8.7 s)."""
 
 PATTERNS = ("circle", "raster", "spiral")
 """The wiping patterns: the seed's circle, and the coverage plans over the ink

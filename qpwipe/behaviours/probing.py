@@ -18,8 +18,8 @@ Why touches before the stroke rather than an estimate updated while wiping:
   wrong plane before the estimate settles;
 * the impedance baseline runs the same probes.
 
-The price is time: about 2.3 s per probe after the first on the default circle (a lift, a
-move, a descent at ``probe_speed_m_s``); docs/board-estimate.md has the figures.
+The price is time: the PROBE phase of the default circle lasts 8.7 s (three touches, each a
+descent at ``probe_speed_m_s``, a lift and a move); docs/board-estimate.md has the figures.
 
 Where the probes go (:func:`choose_probe_points`): on the path, where the pad will wipe: its
 start point, the path's point farthest from it, the one farthest from the line of those two, then
@@ -41,7 +41,7 @@ tilted by theta the pad touches with its rim, its centre ``r tan(theta)`` (along
 normal) above the surface at every touch: the tilt comes out unbiased and that offset is taken
 off the height. What remains is the pad's compression at the contact threshold (about 0.3 mm at
 5 N with the default felt), the same at every touch. A probe reads the tool's position at the
-state of the cycle before the force crossed the threshold (one cycle, 0.03 mm at 30 mm/s, the
+state of the cycle before the force crossed the threshold (one cycle, 0.015 mm at 15 mm/s, the
 same at every touch), because reading it costs nothing there.
 
 Base frame, m, s, N, rad.
