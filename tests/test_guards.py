@@ -279,6 +279,7 @@ def blocked_depth_m(run: Run, board: Board) -> np.ndarray:
     return np.minimum(past_board, past_tool)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solref", [(0.2, 0.25), (0.6, 0.25)], ids=["felt", "9x-softer"])
 def test_a_force_reading_stuck_at_zero_faults_within_50_ms_of_the_bound_below_15_n(
         robot, solref) -> None:
@@ -288,11 +289,12 @@ def test_a_force_reading_stuck_at_zero_faults_within_50_ms_of_the_bound_below_15
     50 ms (1 ms here), the pad's true force peaks below 1.5 times the wipe force (13.7 N on
     the default felt, 10.2 N on a board 9 times softer; 196 N without the guard, before the
     descent's own 3 cm miss), and the arm holds: every command after the fault is the safe
-    hold, and the pad comes off the load."""
+    hold, which brakes the arm and lets the pad come off the load (below the contact
+    threshold from 50 ms after the fault, at rest and off the board 0.6 s after it)."""
     sim = MujocoBackend(SceneConfig(robot_meshes=False, contact_solref=solref))
     cfg = WipingConfig(**QUICK)
     behaviour = WipingBehaviour(Controller(robot), BOARD, cfg)
-    run = guarded_run(behaviour, ZeroForceReading(sim), sim, max_s=6.0)
+    run = guarded_run(behaviour, ZeroForceReading(sim), sim, max_s=6.0, hold_s=0.65)
     reason = behaviour.fault_reason
     assert reason is not None and reason.startswith("missing-force guard"), reason
     a = run.arrays()
@@ -305,12 +307,14 @@ def test_a_force_reading_stuck_at_zero_faults_within_50_ms_of_the_bound_below_15
     assert a["true_force"].max() <= 1.5 * cfg.wipe_force_n
     after = a["t"] >= t_fault
     assert np.all(a["safe"][after]) and not np.any(a["safe"][~after])
-    assert a["t"][-1] >= t_fault + 0.29
-    last = a["t"] >= t_fault + 0.25
-    assert a["true_force"][last].max() < 1.0
-    assert np.abs(a["dq"][last]).max() < 0.05
+    assert a["t"][-1] >= t_fault + 0.64
+    assert a["true_force"][a["t"] >= t_fault + 0.05].max() < cfg.contact_threshold_n
+    last = a["t"] >= t_fault + 0.6
+    assert a["true_force"][last].max() < 0.5
+    assert np.abs(a["dq"][last]).max() < 0.01
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("threshold_n", [100.0, 50.0])
 def test_a_contact_threshold_the_board_never_gives_ends_without_pressing_hard(
         robot, threshold_n) -> None:
@@ -335,6 +339,7 @@ def test_a_contact_threshold_the_board_never_gives_ends_without_pressing_hard(
     ForceSensorConfig(),
     ForceSensorConfig(force_noise_std_n=0.5, torque_noise_std_nm=0.05, cutoff_hz=50.0, seed=7),
 ], ids=["exact", "noisy-50Hz"])
+@pytest.mark.slow
 def test_a_force_above_max_force_faults_within_a_few_ms(robot, sensor) -> None:
     """The board is 4 cm higher than told: the approach (30 mm above the told surface) runs
     into it, where nothing but the guards watches the force. The force guard faults on the
@@ -357,6 +362,7 @@ def test_a_force_above_max_force_faults_within_a_few_ms(robot, sensor) -> None:
     assert np.all(a["safe"][a["t"] >= t_fault])
 
 
+@pytest.mark.slow
 def test_a_push_off_the_path_faults_on_the_tracking_error(robot) -> None:
     """60 N sideways on the pad while it wipes (an obstacle, a person): the arm gives way;
     the task faults within 2 ms of the tool leaving the reference by more than
@@ -413,11 +419,11 @@ def test_a_joint_near_its_velocity_limit_faults_before_the_limit(robot) -> None:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "the safe hold (gravity and joint damping, rate-limited from the last command) releases "
-    "the QP's braking: on the FR3, joint 2 reaches 122 % of its limit 36 ms after this fault "
-    "(a solver failure at speed does the same: 114 % with the default velocity_margin, a "
-    "likely cause of issue 17's lap_duration_s = 0.05 row); a stop that keeps the QP's limits "
-    "would hold it"))
+    "the state at this fault cannot be braked within the torque-rate limit: the QP (velocity "
+    "margin 0) accelerates joint 2 at ~30 rad/s^2 with tau_d = +28 N m when the guard fires, "
+    "and at 0.95 N m per cycle the command needs ~29 ms to reach 0, while joint 2 gains "
+    "~0.7 rad/s (125 % of its limit; the braking hold cannot do better). The fix belongs in "
+    "the QP: a velocity bound that keeps every motion brakeable within the torque-rate limit"))
 def test_the_hold_after_a_fault_at_speed_stays_within_the_velocity_limits(robot) -> None:
     run, _ = velocity_limit_run(robot)
     a = run.arrays()
@@ -460,6 +466,7 @@ def assert_clear_of_every_bound(metrics: dict, log, behaviour: WipingBehaviour) 
     assert fraction.max() < 1.0 - cfg.guard_velocity_margin - 0.1
 
 
+@pytest.mark.slow
 def test_the_default_scenario_meets_every_target_with_the_guards_on() -> None:
     from qpwipe.apps.scenario import Scenario
     from qpwipe.apps.wipe import run_wipe
@@ -470,6 +477,7 @@ def test_the_default_scenario_meets_every_target_with_the_guards_on() -> None:
     assert_clear_of_every_bound(result.metrics, result.log, result.behaviour)
 
 
+@pytest.mark.slow
 def test_the_figure_eight_meets_every_target_with_the_guards_on(robot) -> None:
     from qpwipe.apps.wipe import WipeLog, check_targets, compute_metrics
 
@@ -490,6 +498,7 @@ def test_the_figure_eight_meets_every_target_with_the_guards_on(robot) -> None:
     assert_clear_of_every_bound(metrics, log, behaviour)
 
 
+@pytest.mark.slow
 def test_a_high_friction_board_meets_every_target_with_the_guards_on() -> None:
     from qpwipe.apps.scenario import scenario_from_dict
     from qpwipe.apps.wipe import run_wipe
@@ -501,6 +510,7 @@ def test_a_high_friction_board_meets_every_target_with_the_guards_on() -> None:
     assert_clear_of_every_bound(result.metrics, result.log, result.behaviour)
 
 
+@pytest.mark.slow
 def test_an_estimated_force_reading_meets_every_target_with_the_guards_on() -> None:
     """``f_ext`` estimated Franka's way (a momentum observer on the joint torques, 5 ms of
     lag, joint-torque noise, a quarter of the joint losses unseen): the guard that reads the
