@@ -231,6 +231,7 @@ def _run_until(behaviour: WipingBehaviour, plant, stop, max_cycles: int = 30_000
     return state
 
 
+@pytest.mark.slow
 def test_probes_off_their_plane_or_a_tilt_beyond_the_plan_fault(robot) -> None:
     """Four probes in a square, the last on a 6 mm bump: the touches are about 6/4 = 1.5 mm
     (RMS) off their plane (numpy's least squares on the touches), a fault. (A bump under an
@@ -267,6 +268,7 @@ def test_probes_off_their_plane_or_a_tilt_beyond_the_plan_fault(robot) -> None:
     assert not behaviour.controller.in_contact
 
 
+@pytest.mark.slow
 def test_the_probed_stroke_is_planned_off_the_transitions_a_piece_a_cycle(robot,
                                                                           monkeypatch) -> None:
     """Warmed up, a probing run builds trajectories and a contact switch only on cycles of
@@ -329,6 +331,7 @@ def test_the_probed_stroke_is_planned_off_the_transitions_a_piece_a_cycle(robot,
 @pytest.mark.parametrize(("dz_mm", "tx_deg", "ty_deg"),
                          [(15.0, 0.0, 0.0), (-15.0, 5.0, 0.0), (0.0, 0.0, -5.0),
                           (10.0, -3.5355, 3.5355)])
+@pytest.mark.slow
 def test_the_probes_find_the_simulated_board(robot, dz_mm, tx_deg, ty_deg) -> None:
     """The default task's probes on a MuJoCo board off the told one: the estimate is within
     1 mm (the felt's compression at 5 N, 0.3 mm, and the rim) and 0.15 deg of the simulator's
@@ -366,6 +369,7 @@ def _scene(dz_mm: float, tx_deg: float, ty_deg: float) -> dict:
             "robot_meshes": False}
 
 
+@pytest.mark.slow
 def test_a_short_wipe_on_a_board_15_mm_higher_and_tilted_5_deg_meets_the_targets(tmp_path
                                                                                  ) -> None:
     scenario = scenario_from_dict({
@@ -396,6 +400,7 @@ def test_a_short_wipe_on_a_board_15_mm_higher_and_tilted_5_deg_meets_the_targets
     assert m["tracking_rms_mm"] == pytest.approx(np.sqrt(np.mean(in_plane**2)) * 1e3, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_a_board_40_mm_lower_than_told_faults_with_no_contact(tmp_path) -> None:
     scenario = scenario_from_dict({"task": {"laps": 1, "lap_duration_s": 2.0},
                                    "scene": _scene(-40.0, 0.0, 0.0)})

@@ -45,6 +45,7 @@ def raster_run(tmp_path_factory):
     return scenario, result, out
 
 
+@pytest.mark.slow
 def test_a_raster_over_a_rectangle_meets_the_targets(raster_run) -> None:
     """Coverage >= 0.99 with the default scenario's tracking and force targets over the whole
     wipe (its U-turns included), no contact lost, within the limits, and the rectangle clean
@@ -62,11 +63,14 @@ def test_a_raster_over_a_rectangle_meets_the_targets(raster_run) -> None:
     assert m["plan_time_lower_bound_s"] == pytest.approx(plan.time_lower_bound_s())
     assert 0.0 < m["time_to_clean_s"] <= 1.3 * m["plan_time_lower_bound_s"]
     assert m["path_length_m"] == pytest.approx(plan.contact_length_m, rel=1e-12)
-    # the phases of one pass: a raster cell of a rectangle is a single boustrophedon
+    # the phases of one pass: a raster cell of a rectangle is a single boustrophedon, the
+    # board probed first (at points of the raster's lines)
     phases = [p for p, _ in sorted(result.behaviour.phase_starts.items(), key=lambda i: i[1])]
-    assert phases == ["APPROACH", "DESCEND", "WIPE", "RETRACT", "RETURN", "DONE"]
+    assert phases == ["APPROACH", "PROBE", "DESCEND", "WIPE", "RETRACT", "RETURN", "DONE"]
+    assert m["board_estimate"]["error"]["tilt_deg"] < 0.1
 
 
+@pytest.mark.slow
 def test_the_simulator_and_the_planner_count_the_same_cells(raster_run) -> None:
     scenario, result, out = raster_run
     log = np.load(out / "log.npz")
@@ -88,6 +92,7 @@ def test_the_run_writes_the_cleaning_figures(raster_run) -> None:
     assert (out / "top_view.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_the_scenario_plan_is_the_behaviours() -> None:
     scenario = scenario_from_dict(RECTANGLE)
     plan = scenario_plan(scenario)
@@ -116,7 +121,10 @@ def _run_blobs(kind: str, monkeypatch):
     import qpwipe.motion.trajectory
 
     mask = _two_blobs()
-    config = WipingConfig(pattern="raster", retract_distance_m=0.02, **FAST_MOVES)
+    # the two blobs' passes lie on one line, which cannot show the board's tilt about it: no
+    # probes (the told board is the simulator's)
+    config = WipingConfig(pattern="raster", retract_distance_m=0.02, probe_points=0,
+                          **FAST_MOVES)
     costs = TransitionCosts(lift_time_s=0.0 if kind == "lift" else 1e3)
     plan = plan_coverage(mask, "raster", coverage_limits(config), coverage_settings(config),
                          costs)
@@ -156,6 +164,7 @@ def _spans(phase: np.ndarray, value: int) -> list[tuple[int, int]]:
     return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
+@pytest.mark.slow
 def test_a_lift_leaves_the_board_between_two_blobs_and_wipes_the_second(monkeypatch) -> None:
     mask, plan, behaviour, backend, rows, built = _run_blobs("lift", monkeypatch)
     assert behaviour.done, behaviour.fault_reason
@@ -184,6 +193,7 @@ def test_a_lift_leaves_the_board_between_two_blobs_and_wipes_the_second(monkeypa
     assert np.all(wiped_t[labels != second] <= t[first_end])
 
 
+@pytest.mark.slow
 def test_a_slide_stays_in_contact_between_two_blobs(monkeypatch) -> None:
     _, _, behaviour, backend, rows, built = _run_blobs("slide", monkeypatch)
     assert behaviour.done, behaviour.fault_reason
@@ -213,7 +223,11 @@ def test_the_plan_argument_is_checked() -> None:
         WipingBehaviour(controller, Board(), plan="raster")  # type: ignore[arg-type]
     with pytest.raises(QpwipeValueError, match="'raster' and 'spiral'"):
         plan_wipe(mask, WipingConfig())
-    behaviour = WipingBehaviour(controller, Board(), WipingConfig(pattern="raster"), plan=plan)
+    # one raster line over a 5 cm wide strip: probes along it cannot find the tilt about it
+    with pytest.raises(QpwipeValueError, match=r"within 10\.0 mm of a line .* probe_points = 0"):
+        WipingBehaviour(controller, Board(), WipingConfig(pattern="raster"), plan=plan)
+    behaviour = WipingBehaviour(controller, Board(), WipingConfig(pattern="raster",
+                                                                  probe_points=0), plan=plan)
     assert len(behaviour.passes) == len(plan.passes)
     assert len(behaviour.links) == len(plan.passes) - 1
     # the first stroke starts at the plan's first point, in the base frame

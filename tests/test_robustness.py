@@ -181,6 +181,7 @@ def test_malformed_grids_are_rejected_with_the_reason() -> None:
             grid_rows(parse_grid(text))
 
 
+@pytest.mark.slow
 def test_an_infeasible_row_is_refused_not_a_grid_error() -> None:
     rows = grid_rows(parse_grid('[[row]]\nname = "too-hard"\nset = { task.wipe_force_n = 70.0 }\n'
                                 '[[row]]\nname = "fine"\nset = { task.wipe_force_n = 15.0 }\n'))
@@ -188,6 +189,7 @@ def test_an_infeasible_row_is_refused_not_a_grid_error() -> None:
     assert rows[1].refused is None
 
 
+@pytest.mark.slow
 def test_the_default_grid() -> None:
     assert set(BUILTIN_GRIDS) == {"default", "sweep"}
     grid = load_grid()
@@ -214,6 +216,7 @@ def test_the_default_grid() -> None:
     assert {r.scenario.robot.model for r in sweep} == {"panda"}  # the seed's arm
 
 
+@pytest.mark.slow
 def test_the_default_grids_board_rows_move_the_real_board_not_the_told_one() -> None:
     """Every board row tells the robot the nominal pose and moves the simulated board: 15 mm
     up or down along the normal, or 5 deg about the told board's x or y axis (the angle
@@ -352,6 +355,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_runs_only_the_rest(
     assert (out / "robustness.png").read_bytes().startswith(PNG)
 
 
+@pytest.mark.slow
 def test_the_dask_path_gives_the_rows_of_the_in_process_path(tmp_path: Path) -> None:
     grid = parse_grid(TINY_GRID, "tiny")
     # both with row files: the job's metrics then say what it streamed (log_stream)
@@ -435,6 +439,7 @@ set = {{ scene.board_friction = 1.0, scene.board_center = [0.5, 0.0, 0.005], {_T
 """
 
 
+@pytest.mark.slow
 def test_the_ci_subset_of_the_default_grid_meets_the_targets(tmp_path: Path) -> None:
     """Friction 1.0 at 10 and 20 N, 20 N at twice the speed, and a board lower and tilted
     from the told one, one lap of the tiny task each, in this process: every target met
@@ -461,6 +466,7 @@ def test_the_ci_subset_of_the_default_grid_meets_the_targets(tmp_path: Path) -> 
     assert result.counts["qp"] == {"passed": 4, "finished": 4, "total": 4}
 
 
+@pytest.mark.slow
 def test_an_existing_cluster_runs_the_rows(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     grid = parse_grid(TINY_BASE + '[[row]]\nname = "short"\nset = { run.max_duration_s = 0.3 }\n')
