@@ -298,6 +298,12 @@ def test_the_true_force_is_preferred_where_the_metrics_carry_it() -> None:
     robot = _metrics(force_rms_error_n=None, force_rms_error_measured_n=1.4)
     assert force_metric(robot) == ("force_rms_error_measured_n", "measured")
     assert check_row(robot, 10.0, True).missed == ("force_rms_error",)
+    # a simulated run that faulted before WIPE: no force error of either kind, the true one
+    # known to exist, so the row is held to (and misses) the true one
+    faulted = _metrics(force_rms_error_n=None, force_rms_error_measured_n=None,
+                       true_force_known=True, completed=False)
+    assert force_metric(faulted) == ("force_rms_error_n", "true")
+    assert check_row(faulted, 10.0, True).force_source == "true"
 
 
 def test_path_covers_ink() -> None:
@@ -355,6 +361,22 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_runs_only_the_rest(
     assert (out / "robustness.png").read_bytes().startswith(PNG)
 
 
+def _assert_close(got: Any, want: Any, where: str) -> None:
+    """``got`` equals ``want`` (nested dicts and lists), numbers to a relative 1e-6."""
+    if isinstance(want, dict):
+        assert set(got) == set(want), where
+        for k in want:
+            _assert_close(got[k], want[k], f"{where}.{k}")
+    elif isinstance(want, list):
+        assert len(got) == len(want), where
+        for i, (g, w) in enumerate(zip(got, want, strict=True)):
+            _assert_close(g, w, f"{where}[{i}]")
+    elif isinstance(want, float):
+        assert got == pytest.approx(want, rel=1e-6, abs=1e-9), where
+    else:
+        assert got == want, where
+
+
 @pytest.mark.slow
 def test_the_dask_path_gives_the_rows_of_the_in_process_path(tmp_path: Path) -> None:
     grid = parse_grid(TINY_GRID, "tiny")
@@ -376,6 +398,10 @@ def test_the_dask_path_gives_the_rows_of_the_in_process_path(tmp_path: Path) -> 
         assert set(b["metrics"]) == set(a["metrics"])
         for key, value in a["metrics"].items():
             if key in skip:
+                continue
+            if key == "board_estimate":  # its planning pieces' times are the host's too
+                _assert_close({k: v for k, v in b["metrics"][key].items() if k != "planning_us"},
+                              {k: v for k, v in value.items() if k != "planning_us"}, key)
                 continue
             if isinstance(value, float):
                 assert b["metrics"][key] == pytest.approx(value, rel=1e-6, abs=1e-9), key

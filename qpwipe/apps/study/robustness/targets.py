@@ -88,9 +88,12 @@ def force_metric(metrics: Mapping[str, Any]) -> tuple[str, str]:
     ``("force_rms_error_n", "true")`` when the metrics carry the measured one beside it under
     its own name and the true one is known, ``("force_rms_error_measured_n", "measured")`` when
     the true one is None (a backend without the true force), and ``("force_rms_error_n",
-    "measured")`` for metrics with one force error only, the measured one."""
+    "measured")`` for metrics with one force error only, the measured one. A simulator's run
+    with no WIPE phase (``true_force_known`` but no force error) is held to the true one, and
+    misses it."""
     if _MEASURED_FORCE_KEY in metrics:
-        if metrics.get(_TRUE_FORCE_KEY) is not None:
+        # a simulator knows the true force even where a run had no WIPE to measure it in
+        if metrics.get(_TRUE_FORCE_KEY) is not None or metrics.get("true_force_known"):
             return _TRUE_FORCE_KEY, "true"
         return _MEASURED_FORCE_KEY, "measured"
     return _TRUE_FORCE_KEY, "measured"
