@@ -399,7 +399,8 @@ def test_the_dask_path_gives_the_rows_of_the_in_process_path(tmp_path: Path) -> 
         for key, value in a["metrics"].items():
             if key in skip:
                 continue
-            if key == "board_estimate":  # its planning pieces' times are the host's too
+            if key == "board_estimate" and value is not None:  # its planning pieces' times
+                # are the host's too (None: the probes had not all touched)
                 _assert_close({k: v for k, v in b["metrics"][key].items() if k != "planning_us"},
                               {k: v for k, v in value.items() if k != "planning_us"}, key)
                 continue
