@@ -249,15 +249,41 @@ def test_sleep_wake_benchmark_runs(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_step_latency_benchmark_runs(tmp_path: Path) -> None:
     results = _run_script("step_latency.py", "--cycles", "100", "--block", "50", "--warmup",
-                          "10", "--json", str(tmp_path / "step.json"))
-    text = json.dumps(results)
-    for name in ("qpwipe", "qpsolvers-proxqp", "init-every-cycle", "impedance"):
-        assert name in text
+                          "10", "--warm-cycles", "50", "--json", str(tmp_path / "step.json"))
+    variants = results["variants"]
+    assert set(variants) - {"tsid"} == {"qpwipe-proxsuite", "qpwipe-active_set",
+                                        "qpsolvers-proxqp", "init-every-cycle", "impedance",
+                                        "qpwipe+compiled-row", "qpwipe+python-row"}
+    assert results["default"] == next(iter(variants))
+    for stats in variants.values():
+        assert stats["n"] == 100 and stats["warm"]["n"] == 50
+        assert 0.0 < stats["warm"]["p50"] <= stats["warm"]["max"]
     # the TSID row: its ratio where tsid runs here, else None and the reason it was skipped
     if results["tsid_ratio"] is None:
         assert "tsid" not in results["variants"] and "tsid" in results["tsid_skipped"]
     else:
         assert results["tsid_skipped"] is None and results["tsid_ratio"] > 0.0
+
+
+@pytest.mark.slow
+def test_step_breakdown_benchmark_runs(tmp_path: Path) -> None:
+    results = _run_script("step_breakdown.py", "--cycles", "30", "--json",
+                          str(tmp_path / "breakdown.json"))
+    calls = results["calls"]
+    for name in ("computeAllTerms", "assemble", "solve_packed", "finish", "fused_step",
+                 "Controller.step (active_set)", "Controller.step (proxsuite)"):
+        assert calls[name]["n"] == 30 and 0.0 < calls[name]["p50"] <= calls[name]["p99"]
+
+
+@pytest.mark.slow
+def test_solver_agreement_benchmark_runs(tmp_path: Path) -> None:
+    results = _run_script("solver_agreement.py", "--runs", "default", "--max-cycles", "300",
+                          "--json", str(tmp_path / "agreement.json"))
+    run = results["default"]
+    assert run["per_qp"]["cycles"] > 250
+    assert 0.0 < run["per_qp"]["active_set_vs_proxsuite_1e-13_max"] < 1e-6
+    for row in run["whole_run"].values():
+        assert row["cycles"] > 250 and row["torque_max_nm"] < 1e-3
 
 
 def test_cpu_steal_reads_proc_stat() -> None:

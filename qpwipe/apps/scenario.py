@@ -6,7 +6,7 @@ Sections and the dataclass each one fills:
 ``[task]``         :class:`qpwipe.behaviours.wiping.WipingConfig` (path, speeds, thresholds, force)
 ``[board]``        :class:`BoardConfig` (where the robot is told the board is)
 ``[controller]``   :class:`qpwipe.control.controller.ControllerConfig` (gains, weights, margins)
-``[solver]``       :class:`qpwipe.control.solver.SolverSettings` (proxsuite settings)
+``[solver]``       :class:`qpwipe.control.solver.SolverSettings` (``name``: active_set or proxsuite)
 ``[impedance]``    :class:`qpwipe.baselines.impedance.ImpedanceConfig` (the baseline's gains)
 ``[scene]``        :class:`qpwipe.backends.mujoco.config.SceneConfig` (where the board really is
                    in the simulation, contact, damping, substeps)

@@ -4,7 +4,8 @@ The controller falls back to this torque when its QP has no solution, and a beha
 it from a fault on. It must be safe from any state the QP leaves behind, at speed included, so
 it does more than damp: joint damping alone lets the arm's momentum flow from one joint into
 another (the mass matrix couples them), and a joint can coast past its velocity limit after a
-fault at speed. Here every joint is decelerated towards rest through the arm's own dynamics:
+fault at speed. Here every joint is decelerated towards rest through the arm's own dynamics
+(the law, :func:`safe_stop_torque`):
 
     ddq_brake = -clip(dq / brake_time_s, -ddq_max, ddq_max)
     tau = M(q) ddq_brake + h(q, dq) - d dq,    d_i = min(safe_damping, DAMPING_CAP M_ii / dt)
@@ -16,7 +17,7 @@ is stable only while ``d dt / M_ii < 2``: the FR3's joint 7 has ``M_77 = 0.0019 
 (without rotor inertia), where 5 N m s/rad gives 2.6, so each joint's damping is capped at
 ``DAMPING_CAP M_ii / dt``. At rest the torque is the gravity torque.
 
-The result is clipped to the box of :class:`~qpwipe.control.constraints.TorqueBounds` (the
+The result is clipped to the box of :class:`~qpwipe.control.limits.torque.TorqueBounds` (the
 torque limits, and the torque-rate limit from the last command), so the command changes only
 as a Franka accepts; that rate limit is also what delays the braking after a fault that came
 while the QP was accelerating hard.
@@ -27,63 +28,109 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from qpwipe._compiled import F1, R1, Layout, void
 from qpwipe._validation import nonnegative_float, positive_float
-from qpwipe.control.constraints import TorqueBounds
+from qpwipe.control._jit import compiled
+from qpwipe.control.config import DEFAULTS
+from qpwipe.control.limits.torque import TORQUE_BOUNDS, torque_bounds
+from qpwipe.control.parameters import Array, Parameters, Scalar, offsets
+from qpwipe.control.torque_map import COMMAND
+from qpwipe.robot.dynamics import TERMS
 from qpwipe.robot.limits import JointLimits
 
+N = 7
 DAMPING_CAP = 0.2
 """A joint's hold damping is at most this times its inertia ``M_ii`` over the period ``dt``
 (``d dt / M_ii <= 0.2``, far inside the sampled damper's stability bound of 2)."""
+SAFE_STOP = Layout(("dt", ()), ("brake_time_s", ()), ("damping", ()), ("ddq_max", (N,)))
+"""The hold's buffer: the period [s], the braking time constant [s], the joint damping
+[N m s/rad] and the acceleration limits [rad/s^2]."""
+_S = offsets(SAFE_STOP)
+_B = offsets(TORQUE_BOUNDS)
+_C = offsets(COMMAND)
+_M = offsets(TERMS)
+_SIZE, _BOUNDS_SIZE, _COMMAND_SIZE, _TERMS_SIZE = (
+    SAFE_STOP.size, TORQUE_BOUNDS.size, COMMAND.size, TERMS.size
+)
 
 
-class SafeStop:
-    """The braking hold torque of a 7-joint arm (see the module's docstring).
+@compiled(void(R1, R1, R1, F1, F1))
+def safe_stop_torque(
+    buffer: np.ndarray, terms: np.ndarray, dq: np.ndarray, bounds: np.ndarray,
+    command: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """The braking hold torque (module docstring) at the model terms ``terms`` (TERMS: M, h,
+    g) and joint velocities ``dq`` [rad/s] into ``command`` (COMMAND) [N m], clipped to the
+    torque bounds computed in ``bounds`` (TORQUE_BOUNDS, from its ``tau_d_prev``, which it then
+    sets to the command without gravity)."""
+    if (buffer.shape[0] != _SIZE or terms.shape[0] != _TERMS_SIZE or dq.shape[0] != N
+            or bounds.shape[0] != _BOUNDS_SIZE or command.shape[0] != _COMMAND_SIZE):
+        raise ValueError("safe_stop_torque needs the SAFE_STOP and TERMS buffers, dq (7,), the "
+                         "TORQUE_BOUNDS and COMMAND buffers")
+    M = terms[_M.M:_M.M + N * N].reshape((N, N))
+    h = terms[_M.h:_M.h + N]
+    g = terms[_M.g:_M.g + N]
+    torque_bounds(bounds, g)
+    rate = -1.0 / buffer[_S.brake_time_s]
+    cap = DAMPING_CAP / buffer[_S.dt]
+    damping = buffer[_S.damping]
+    for i in range(N):
+        tau = h[i]
+        for k in range(N):  # M ddq_brake, ddq_brake recomputed: no array allocated
+            a_max = buffer[_S.ddq_max + k]
+            tau += M[i, k] * min(max(dq[k] * rate, -a_max), a_max)
+        tau -= min(M[i, i] * cap, damping) * dq[i]
+        tau = min(max(tau, bounds[_B.lower + i]), bounds[_B.upper + i])
+        command[_C.tau_total + i] = tau
+        command[_C.gravity + i] = g[i]
+        command[_C.tau_without_gravity + i] = tau - g[i]
+        bounds[_B.tau_d_prev + i] = tau - g[i]
+
+
+class SafeStop(Parameters):
+    """The braking hold torque of a 7-joint arm (module docstring).
 
     Args:
         limits: The arm's joint limits (its acceleration limits ``ddq_max`` [rad/s^2] bound
             the braking).
-        torque_bounds: The controller's torque box (torque and torque-rate limits with
-            their margins).
-        brake_time_s [s]: time constant of the speed's decay (``> 0``).
-        damping [N m s/rad]: joint damping added to the braking (``>= 0``), capped per joint
+        brake_time_s: Time constant of the speed's decay [s] (``> 0``).
+        damping: Joint damping added to the braking [N m s/rad] (``>= 0``), capped per joint
             at :data:`DAMPING_CAP` ``M_ii / dt``.
-        dt [s]: the control period.
+        dt: The control period [s].
+        buffer: Storage (:data:`SAFE_STOP`), or None for a new one.
+
+    Defaults: :data:`qpwipe.control.config.DEFAULTS` (``safe_brake_time_s``,
+    ``safe_damping``).
     """
 
+    layout = SAFE_STOP
+    dt = Scalar("Control period [s].", minimum=0.0)
+    brake_time_s = Scalar("Time constant of the braking [s].", minimum=0.0)
+    damping = Scalar("Joint damping of the hold [N m s/rad].", minimum=0.0)
+    ddq_max = Array("The braking's acceleration limits [rad/s^2] (7,).")
+
     def __init__(
-        self, limits: JointLimits, torque_bounds: TorqueBounds, brake_time_s: float,
-        damping: float, dt: float,
+        self,
+        limits: JointLimits,
+        brake_time_s: float = DEFAULTS.safe_brake_time_s,
+        damping: float = DEFAULTS.safe_damping,
+        dt: float = DEFAULTS.dt,
+        buffer: NDArray[np.float64] | None = None,
     ) -> None:
+        super().__init__(buffer)
         self.dt = positive_float("dt", dt)
         self.brake_time_s = positive_float("safe_brake_time_s", brake_time_s)
         self.damping = nonnegative_float("safe_damping", damping)
-        self._ddq_max = np.array(limits.ddq_max, dtype=np.float64)
-        self._bounds = torque_bounds
-        self._ddq = np.zeros(7)
-        self._tau = np.zeros(7)
-        self._damping = np.zeros(7)
+        self.ddq_max = np.asarray(limits.ddq_max, dtype=np.float64)
 
     def torque(
-        self, M: NDArray[np.float64], h: NDArray[np.float64], g: NDArray[np.float64],
-        dq: NDArray[np.float64], tau_d_prev: NDArray[np.float64],
-    ) -> NDArray[np.float64]:
-        """The total braking torque [N m] (7,) at mass matrix ``M`` [kg m^2] (symmetric),
-        nonlinear effects ``h`` and gravity ``g`` [N m], joint velocities ``dq`` [rad/s] and
-        the last command without gravity ``tau_d_prev`` [N m]. The returned array is
-        overwritten by the next call."""
-        ddq, tau = self._ddq, self._tau
-        np.multiply(dq, -1.0 / self.brake_time_s, out=ddq)
-        np.clip(ddq, -self._ddq_max, self._ddq_max, out=ddq)
-        np.dot(M, ddq, out=tau)
-        tau += h
-        d = self._damping
-        np.multiply(np.diagonal(M), DAMPING_CAP / self.dt, out=d)
-        np.minimum(d, self.damping, out=d)
-        d *= dq
-        tau -= d
-        lower, upper = self._bounds.update(g, tau_d_prev)
-        np.clip(tau, lower, upper, out=tau)
-        return tau
+        self, terms: NDArray[np.float64], dq: NDArray[np.float64],
+        torque_bounds: NDArray[np.float64], command: NDArray[np.float64],
+    ) -> None:
+        """:func:`safe_stop_torque` with this hold's parameters: the model terms ``terms``
+        (a :class:`~qpwipe.robot.dynamics.DynamicsTerms` buffer), ``dq`` [rad/s], the torque
+        bounds' buffer and the command's buffer it writes [N m]."""
+        safe_stop_torque(self.buffer, terms, dq, torque_bounds, command)
 
 
-__all__ = ["DAMPING_CAP", "SafeStop"]
+__all__ = ["DAMPING_CAP", "SAFE_STOP", "SafeStop", "safe_stop_torque"]
