@@ -30,6 +30,7 @@ from qpwipe.behaviours.guards import (
     TrackingGuard,
     VelocityGuard,
 )
+from qpwipe.behaviours.wiping import Phase
 from qpwipe.control.controller import Controller, ControllerConfig
 from qpwipe.errors import QpwipeValueError
 from qpwipe.realtime.loop import ControlLoop, LoopConfig
@@ -378,7 +379,8 @@ def test_a_push_off_the_path_faults_on_the_tracking_error(robot) -> None:
         elif wipe_start is not None and state.t >= wipe_start + 0.8:
             sim.apply_external_wrench(np.array([0.0, 60.0, 0.0]))
 
-    run = guarded_run(behaviour, sim, sim, max_s=8.0, each_cycle=push)
+    # the probes first (WIPE from about 8.5 s)
+    run = guarded_run(behaviour, sim, sim, max_s=12.0, each_cycle=push)
     reason = behaviour.fault_reason
     assert reason is not None and reason.startswith("tracking guard"), reason
     a = run.arrays()
@@ -451,7 +453,12 @@ def assert_clear_of_every_bound(metrics: dict, log, behaviour: WipingBehaviour) 
     cfg, a, n = behaviour.config, log.arrays(), behaviour.normal
     error = a["p_des"] - a["p_act"]
     assert np.linalg.norm(error, axis=1).max() < 0.1 * cfg.guard_tracking_error_m
-    blocked = np.minimum((behaviour.board.point - a["p_des"]) @ n, -(error @ n))
+    # the missing-force guard's board: the told one until the probes found it, then the
+    # estimate (the stroke's plane, the pad's face at the contact threshold)
+    told, found = behaviour.board, behaviour.surface
+    past_board = np.where(a["phase"] >= int(Phase.DESCEND), (found.point - a["p_des"]) @ n,
+                          (told.point - a["p_des"]) @ told.normal)
+    blocked = np.minimum(past_board, -(error @ n))
     no_force = a["f_meas"] < cfg.contact_threshold_n
     assert blocked[no_force].max() < 0.5 * cfg.guard_missing_force_depth_m
     assert a["f_meas"].max() < 0.5 * behaviour.sink.max_force_n

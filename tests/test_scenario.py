@@ -138,11 +138,15 @@ def test_the_joint_profile_follows_the_planned_tool_motion() -> None:
     scenario = Scenario()
     robot = robot_for(scenario)
     motions = plan_motions(scenario, robot)
-    assert [m.name for m in motions] == ["approach", "descent", "circle", "lift-off", "return"]
+    probes = [f"probe {i} {what}" for i in (1, 2, 3) for what in ("move", "descent", "lift")]
+    assert [m.name for m in motions] == ["approach", *probes[1:], "descent", "circle",
+                                         "lift-off", "return"]
+    unprobed = plan_motions(Scenario(task=WipingConfig(probe_points=0)), robot)
+    assert [m.name for m in unprobed] == ["approach", "descent", "circle", "lift-off", "return"]
     q = robot.q_home.copy()
-    for motion in motions[:2]:
+    circle = motions[-3]
+    for motion in motions[:-3]:
         q = joint_profile(motion, robot, q).q[-1]
-    circle = motions[2]
     joints = joint_profile(circle, robot, q)
     for k in range(0, len(circle.t), 10):
         np.testing.assert_allclose(robot.tool_pose(joints.q[k]).translation, circle.p[k],
@@ -186,9 +190,10 @@ def test_the_planned_joint_speeds_are_the_simulated_runs() -> None:
     robot = robot_for(scenario)
     motions = plan_motions(scenario, robot)
     q = robot.q_home.copy()
-    for motion in motions[:2]:
+    for motion in motions[:-3]:  # up to the circle, the probes included
         q = joint_profile(motion, robot, q).q[-1]
-    planned = np.abs(joint_profile(motions[2], robot, q).dq).max(axis=0)
+    assert motions[-3].name == "circle"
+    planned = np.abs(joint_profile(motions[-3], robot, q).dq).max(axis=0)
     result = run_wipe(scenario, figures=False)
     assert result.metrics["completed"], result.metrics["fault_reason"]
     log = result.log
@@ -241,8 +246,7 @@ def test_a_task_that_would_cross_the_fr3s_joint_6_limit_is_refused() -> None:
     tilt = np.array([[math.cos(1.35), 0.0, math.sin(1.35)], [0.0, 1.0, 0.0],
                      [-math.sin(1.35), 0.0, math.cos(1.35)]])
     problems = _problems({"robot": {"model": "fr3"},
-                          "scene": {"board_rotation": tilt.tolist(),
-                                    "board_center": [0.5, 0.0, 0.25]},
+                          "board": {"rotation": tilt.tolist(), "center": [0.5, 0.0, 0.25]},
                           "task": {"circle_center": [0.5, 0.0, 0.25], "radius_m": 0.05}})
     text = " ".join(problems)
     assert "joint 6 would be at 0.5" in text

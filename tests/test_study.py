@@ -104,8 +104,7 @@ def test_command_line_rejects_bad_values() -> None:
     with pytest.raises(SystemExit) as exc:
         main(["stiffness", "--values", "-3"])
     assert exc.value.code == 2
-    with pytest.raises(SystemExit):
-        main(["sweep", "--what", "colour"])
+    assert main(["sweep", "--what", "all"]) == 2  # moved to the robustness study
     with pytest.raises(SystemExit):
         main(["stiffness", "--jobs", "0"])
 
@@ -146,7 +145,7 @@ def test_command_line_robot_choice(monkeypatch: pytest.MonkeyPatch, tmp_path: Pa
 
     monkeypatch.setattr(cli_study, "run_study", fake_run)
     assert main(["stiffness", "--quiet", "--out", str(tmp_path)]) == 130
-    assert main(["sweep", "--robot", "fr3", "--quiet", "--out", str(tmp_path)]) == 130
+    assert main(["stiffness", "--robot", "fr3", "--quiet", "--out", str(tmp_path)]) == 130
     assert seen == [{"panda"}, {"fr3"}]
     with pytest.raises(SystemExit):
         main(["stiffness", "--robot", "fer"])

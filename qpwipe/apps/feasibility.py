@@ -1,8 +1,10 @@
 """Can the chosen robot follow the planned task? A check on the planned trajectory, at load.
 
 The wiping task's motions are known before anything moves: the approach from home to the
-hover point, the descent to the board, the circle (its laps under one trapezoidal time law),
-the lift-off and the return home, each a path under a time law (the plan of
+hover point, the probes' descents, lifts and moves between them on the told board (with
+``probe_points``: what the touches will find is not known, and moves by millimetres), the
+descent to the board, the circle (its laps under one trapezoidal time law), the lift-off and
+the return home, each a path under a time law (the plan of
 :class:`qpwipe.behaviours.wiping.WipingBehaviour` with its default circle, rebuilt here from
 the same settings with :mod:`qpwipe.motion` and the behaviour's own rules).
 :func:`check_planned_motion` samples each motion in time, maps every sample to joint space
@@ -124,29 +126,48 @@ def plan_motions(scenario: Scenario, robot: RobotModel) -> list[PlannedMotion]:
         lap_time_law,
         wipe_orientation,
     )
+    from qpwipe.behaviours.probing import choose_probe_points, probe_descents
 
-    task, scene = scenario.task, scenario.scene
-    R_board = np.array(scene.board_rotation, dtype=float)
-    n = R_board[:, 2] / np.linalg.norm(R_board[:, 2])
-    board_point = np.array(scene.board_center, dtype=float)
+    task, scene, told = scenario.task, scenario.scene, scenario.board.board()
+    n = told.normal
+    board_point = told.point
     home = robot.tool_pose(robot.q_home)
     R_home, p_home = home.rotation.copy(), home.translation.copy()
     R_wipe = wipe_orientation(R_home, n)
     centre = np.array(task.circle_center, dtype=float)
     centre = centre - float(n @ (centre - board_point)) * n
     circle = CircularPath(centre, task.radius_m, normal=n)
-    touch = circle.position(0.0)
-    hover = touch + task.hover_height_m * n
-    motions = [
-        _pose_motion("approach", "task.approach_velocity_m_s", "task.approach_acceleration_m_s2",
-                     p_home, hover, R_home, R_wipe, task.approach_velocity_m_s,
-                     task.approach_acceleration_m_s2),
-        # to the board only: the planned descent goes descend_depth_m further, into the board,
-        # where it ends in FAULT
-        _pose_motion("descent", "task.descend_speed_m_s", "task.descend_speed_m_s", hover,
-                     touch, R_wipe, R_wipe, task.descend_speed_m_s, NORMAL_ACCELERATION_M_S2),
-    ]
     profile = lap_time_law(circle, task.laps, task.lap_duration_s)
+    touch = circle.position(0.0)
+    approach = ("approach", "task.approach_velocity_m_s", "task.approach_acceleration_m_s2")
+    motions: list[PlannedMotion] = []
+    if task.probe_points:
+        points = choose_probe_points(circle, profile, task.probe_points)  # the start last
+        hovers, _ = probe_descents(told, points, task)
+        start, R_start = p_home, R_home
+        for i, (point, probe_hover) in enumerate(zip(points, hovers, strict=True)):
+            name = approach if i == 0 else (f"probe {i + 1} move", *approach[1:])
+            motions.append(_pose_motion(*name, start, probe_hover, R_start, R_wipe,
+                                        task.approach_velocity_m_s,
+                                        task.approach_acceleration_m_s2))
+            probe_keys = ("task.probe_speed_m_s",) * 2
+            motions.append(_pose_motion(f"probe {i + 1} descent", *probe_keys, probe_hover, point,
+                                        R_wipe, R_wipe, task.probe_speed_m_s,
+                                        NORMAL_ACCELERATION_M_S2))
+            start, R_start = point + task.probe_clearance_m * n, R_wipe
+            motions.append(_pose_motion(f"probe {i + 1} lift", "task.retract_speed_m_s",
+                                        "task.retract_speed_m_s", point, start, R_wipe, R_wipe,
+                                        task.retract_speed_m_s, NORMAL_ACCELERATION_M_S2))
+        hover = start  # the last probe touched the path's start
+    else:
+        hover = touch + task.hover_height_m * n
+        motions.append(_pose_motion(*approach, p_home, hover, R_home, R_wipe,
+                                    task.approach_velocity_m_s, task.approach_acceleration_m_s2))
+    # to the board only: the planned descent goes descend_depth_m further, into the board,
+    # where it ends in FAULT
+    motions.append(_pose_motion("descent", "task.descend_speed_m_s", "task.descend_speed_m_s",
+                                hover, touch, R_wipe, R_wipe, task.descend_speed_m_s,
+                                NORMAL_ACCELERATION_M_S2))
     t = _sample_times(profile.t_f)
     p, v, a = PathTrajectory(circle, profile).sample(t)
     count = len(t)

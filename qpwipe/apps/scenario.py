@@ -4,11 +4,12 @@ Sections and the dataclass each one fills:
 
 =================  ====================================================================
 ``[task]``         :class:`qpwipe.behaviours.wiping.WipingConfig` (path, speeds, thresholds, force)
+``[board]``        :class:`BoardConfig` (where the robot is told the board is)
 ``[controller]``   :class:`qpwipe.control.controller.ControllerConfig` (gains, weights, margins)
 ``[solver]``       :class:`qpwipe.control.solver.SolverSettings` (``name``: active_set or proxsuite)
 ``[impedance]``    :class:`qpwipe.baselines.impedance.ImpedanceConfig` (the baseline's gains)
-``[scene]``        :class:`qpwipe.backends.mujoco.config.SceneConfig` (board, contact, damping,
-substeps)
+``[scene]``        :class:`qpwipe.backends.mujoco.config.SceneConfig` (where the board really is
+                   in the simulation, contact, damping, substeps)
 ``[pad]``          :class:`qpwipe.robot.model.PadGeometry` (shared by the controller and the sim)
 ``[ink]``          :class:`qpwipe.apps.ink_section.InkConfig` (what is written on the board: the
                    default annulus, a rectangle, polygons or an image; the grid's cell)
@@ -35,6 +36,13 @@ at once, one line per key, in one :class:`~qpwipe.errors.ConfigError` (its ``pro
   the release and contact-lost thresholds below the wipe force, the circle on the board;
 * the planned motions within the robot's joint velocity and torque limits, checked along the
   planned trajectory (:mod:`qpwipe.apps.feasibility`).
+
+The board appears twice. ``[board]`` (``center``, ``rotation``) is what the robot is told,
+the only thing a user of a real arm can give, and roughly; ``[scene]`` ``board_center`` and
+``board_rotation`` are where the simulated board really is. A file that leaves those two out of
+``[scene]`` puts the simulated board where ``[board]`` says; setting them apart makes a board
+that is not where the robot was told, which the wiping behaviour finds by touch
+(``[task] probe_points``).
 """
 
 from __future__ import annotations
@@ -50,10 +58,12 @@ from typing import Any
 
 import numpy as np
 
+from qpwipe._validation import finite_matrix, finite_vector
 from qpwipe.apps.ink_section import InkConfig, ink_mask, resolve_image, scene_with_ink
 from qpwipe.apps.toml_types import check_fields
 from qpwipe.backends.mujoco.config import ForceSensorConfig, Perturbation, SceneConfig
 from qpwipe.baselines.impedance import ImpedanceConfig
+from qpwipe.behaviours.board import Board
 from qpwipe.behaviours.wiping import WipingConfig
 from qpwipe.control.controller import ControllerConfig
 from qpwipe.control.solver import SolverSettings
@@ -137,6 +147,44 @@ class RunConfig:
             )
 
 
+_IDENTITY3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+@dataclass(frozen=True, slots=True)
+class BoardConfig:
+    """The board as the robot is told it (``[board]``): all a user of a real arm can give,
+    measured roughly. The wiping behaviour plans its approach and its probes on it, and finds
+    the real board by touch (``[task] probe_points``).
+
+    Attributes:
+        center: The centre of the board's writing surface [m], base frame.
+        rotation: The board's axes in the base frame (columns: in-plane x, in-plane y, the
+            outward normal), a proper rotation matrix given by its rows (re-orthonormalised).
+    """
+
+    center: tuple[float, float, float] = (0.5, 0.0, 0.02)
+    rotation: tuple[tuple[float, ...], ...] = _IDENTITY3
+
+    def __post_init__(self) -> None:
+        center = finite_vector("center", self.center, 3)
+        R = finite_matrix("rotation", self.rotation, (3, 3))
+        if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0.0:
+            raise QpwipeValueError(
+                "rotation must be a proper rotation matrix (orthonormal, det +1), given by its "
+                f"rows, got {R.tolist()}"
+            )
+        if not np.allclose(R.T @ R, np.eye(3), rtol=0.0, atol=1e-14):
+            U, _, Vt = np.linalg.svd(R)  # re-orthonormalised once: a round trip keeps it
+            R = U @ Vt
+        object.__setattr__(self, "center", tuple(float(v) for v in center))
+        object.__setattr__(self, "rotation", tuple(tuple(float(v) for v in row) for row in R))
+
+    def board(self) -> Board:
+        """The :class:`~qpwipe.behaviours.board.Board` the behaviour is given."""
+        c = self.center
+        return Board((c[0], c[1], c[2]), self.rotation)
+
+
 @dataclass(frozen=True, slots=True)
 class OutputConfig:
     """What is rendered from a run's log after the run (never inside the 1 kHz loop).
@@ -190,6 +238,7 @@ class Scenario:
     """A whole run's settings (see the module docstring for the sections)."""
 
     task: WipingConfig = field(default_factory=WipingConfig)
+    board: BoardConfig = field(default_factory=BoardConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     impedance: ImpedanceConfig = field(default_factory=lambda: ImpedanceConfig(
         translational_stiffness=250.0))
@@ -214,15 +263,22 @@ class Scenario:
 
     def replace(self, section: str, **values: Any) -> Scenario:
         """A copy with ``values`` changed in ``section`` (validated like a file)."""
+        return self.replace_values(section, values)
+
+    def replace_values(self, section: str, values: dict[str, Any],
+                       feasibility: bool = True) -> Scenario:
+        """:meth:`replace` with the values as a dictionary; with ``feasibility=False`` the
+        values are validated but :func:`check_feasibility` is not run."""
         data = scenario_to_dict(self)
         if section not in data:
             raise ConfigError(f"unknown section {section!r}; sections are {sorted(data)}")
         data[section].update(values)
-        return scenario_from_dict(data)
+        return scenario_from_dict(data, feasibility=feasibility)
 
 
 _SECTIONS: dict[str, type] = {
     "task": WipingConfig,
+    "board": BoardConfig,
     "controller": ControllerConfig,
     "solver": SolverSettings,
     "impedance": ImpedanceConfig,
@@ -349,8 +405,11 @@ def _build(section: str, values: dict[str, Any], problems: Problems,
     return None
 
 
-def scenario_from_dict(data: dict[str, Any], source: str = "the scenario") -> Scenario:
-    """Build and validate a :class:`Scenario` from a parsed TOML document.
+def scenario_from_dict(data: dict[str, Any], source: str = "the scenario",
+                       feasibility: bool = True) -> Scenario:
+    """Build and validate a :class:`Scenario` from a parsed TOML document; with
+    ``feasibility=False`` the values are validated, but not checked against the force rules
+    and the planned motions (:func:`check_feasibility`).
 
     Raises:
         ConfigError: every problem found (see the module docstring), one line per key.
@@ -377,12 +436,18 @@ def scenario_from_dict(data: dict[str, Any], source: str = "the scenario") -> Sc
     ink = _build("ink", get("ink"), problems)
     # a nested section that failed is replaced by its defaults, so that its parent's own
     # keys are still checked
+    board = _build("board", get("board"), problems)
+    scene_values = get("scene")  # the simulated board is where told unless set apart
+    told = board or BoardConfig()
+    scene_values.setdefault("board_center", list(told.center))
+    scene_values.setdefault("board_rotation", [list(row) for row in told.rotation])
     built: dict[str, Any] = {
         "task": _build("task", get("task"), problems, accepted=accepted),
+        "board": board,
         "controller": _build("controller", get("controller"), problems,
                              {"solver": solver or SolverSettings()}, accepted),
         "impedance": _build("impedance", impedance_values, problems),
-        "scene": _build("scene", get("scene"), problems,
+        "scene": _build("scene", scene_values, problems,
                         {"pad": pad or PadGeometry(),
                          "perturbation": perturbation or Perturbation(), "robot": robot_name,
                          "ink_cell_m": (ink or InkConfig()).cell_m}),
@@ -393,7 +458,8 @@ def scenario_from_dict(data: dict[str, Any], source: str = "the scenario") -> Sc
         "robot": robot,
         "output": _build("output", get("output"), problems),
     }
-    _check_forces(accepted["task"], accepted["controller"], problems)
+    if feasibility:
+        _check_forces(accepted["task"], accepted["controller"], problems)
     task = built["task"]
     if task is None:
         # a task with values of the wrong type: its other values with the defaults in their
@@ -402,8 +468,8 @@ def scenario_from_dict(data: dict[str, Any], source: str = "the scenario") -> Sc
             task = WipingConfig(**vars(accepted["task"]))
         except (QpwipeValueError, TypeError, ValueError):
             task = None
-    if (task is not None and built["scene"] is not None and pad is not None
-            and robot is not None and ink is not None):
+    if (feasibility and task is not None and built["scene"] is not None and pad is not None
+            and robot is not None and ink is not None and board is not None):
         # the motion's checks need the task, the board, the pad and the robot, not the other
         # sections
         defaults = Scenario(scene=SceneConfig(robot=robot_name), robot=robot)
@@ -496,9 +562,10 @@ def check_feasibility(scenario: Scenario, problems: Problems | None = None) -> N
     """Reject physically impossible settings before anything moves.
 
     * the force rules (:func:`_check_forces`);
-    * the ``[ink]`` shape must be readable and lie on the board;
-    * with the circle pattern: the circle must lie on the board (with the pad), and every
-      planned motion within the robot's joint position, velocity and torque limits, with the
+    * the ``[ink]`` shape must be readable and lie on the board (the simulated one);
+    * with the circle pattern: the circle must lie on the board (the told one, of
+      ``[scene] board_size``, with the pad), and every planned motion within the robot's
+      joint position, velocity and torque limits, with the
       pressing force, along the planned trajectory
       (:func:`qpwipe.apps.feasibility.check_planned_motion`); a coverage pattern's plan is
       checked when the job makes it (it needs the ink's planner, 0.2-4 s).
@@ -518,18 +585,18 @@ def check_feasibility(scenario: Scenario, problems: Problems | None = None) -> N
 
 
 def _check_motion(scenario: Scenario, problems: Problems) -> None:
-    """The ink on the board; with the circle pattern, the circle on the board, then the
-    planned motions within the robot's limits."""
+    """The ink on the board; with the circle pattern, the circle on the (told) board, then
+    the planned motions within the robot's limits."""
     try:
         scenario_ink_scene(scenario)
     except ConfigError as exc:
         problems.add("[ink]", str(exc).removeprefix("[ink] "))
-    task, scene = scenario.task, scenario.scene
+    task, scene, told = scenario.task, scenario.scene, scenario.board
     if task.pattern != "circle":
         return
-    R = np.array(scene.board_rotation, dtype=float)
+    R = np.array(told.rotation, dtype=float)
     n = R[:, 2]
-    board_c = np.array(scene.board_center, dtype=float)
+    board_c = np.array(told.center, dtype=float)
     centre = np.array(task.circle_center, dtype=float)
     centre = centre - float(n @ (centre - board_c)) * n
     local = R.T @ (centre - board_c)
@@ -551,13 +618,13 @@ _PLAN_CACHE_SIZE = 32
 
 def _planned_motion_problems(scenario: Scenario) -> tuple[tuple[str, str], ...]:
     """:func:`qpwipe.apps.feasibility.check_planned_motion` on the scenario's robot, cached on
-    what the plan depends on (the task, the robot, the pad, the board): loading a file and
+    what the plan depends on (the task, the robot, the pad, the told board): loading a file and
     changing its ``[run]`` section (as the command line does) checks the plan once."""
     from qpwipe.apps.feasibility import check_planned_motion
 
     scene = scenario.scene
-    key = (scenario.task, scenario.robot.model, scene.pad, scene.board_center,
-           scene.board_rotation, scene.board_friction)
+    key = (scenario.task, scenario.robot.model, scene.pad, scenario.board,
+           scene.board_friction)
     try:
         cached = _PLAN_CACHE.get(key)
     except TypeError:  # an unhashable setting: no cache
@@ -591,6 +658,7 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, dict[str, Any]]:
         "run": table(scenario.run, "run"),
         "realtime": table(scenario.realtime, "realtime"),
         "task": table(scenario.task, "task"),
+        "board": table(scenario.board, "board"),
         "controller": table(scenario.controller, "controller"),
         "solver": table(scenario.controller.solver, "solver"),
         "impedance": table(scenario.impedance, "impedance"),

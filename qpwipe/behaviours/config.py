@@ -8,7 +8,11 @@ from dataclasses import dataclass
 from qpwipe._validation import finite_float, finite_vector, nonnegative_float, positive_float
 from qpwipe.errors import QpwipeValueError
 
-__all__ = ["PATTERNS", "WipingConfig"]
+__all__ = ["MAX_PROBE_POINTS", "PATTERNS", "WipingConfig"]
+
+MAX_PROBE_POINTS = 8
+"""The most touches :attr:`WipingConfig.probe_points` allows (each costs a descent at
+``probe_speed_m_s``, a lift and a move: the three of the default circle take 8.7 s)."""
 
 PATTERNS = ("circle", "raster", "spiral")
 """The wiping patterns: the seed's circle, and the coverage plans over the ink
@@ -41,6 +45,20 @@ class WipingConfig:
         retract_distance_m, retract_speed_m_s: lift along the normal [m, m/s].
         release_threshold_n: The tool counts as free below this force [N].
         done_hold_s: Time held at home before the task reports completion [s].
+        probe_points: Touches of the board before the stroke, to find its plane where the
+            board told to the behaviour is only roughly where it is (0: trust the told board,
+            no probes; else at least 3). :mod:`qpwipe.behaviours.probing` says how they are
+            placed and why.
+        probe_speed_m_s: Speed of a probe's descent toward the board [m/s]. 0.015: with a
+            force reading stuck at 0 N, the missing-force guard ends a probe with the pad
+            pressing 12.0 N in MuJoCo, under 1.5 times the default wipe force (17.2 N at
+            0.03 m/s, ``tests/test_guards.py``).
+        probe_clearance_m: Height [m] kept above the highest the board can be between two
+            probes (and above the estimated plane at the stroke's start), on top of the tilt
+            allowance.
+        probe_max_tilt_rad: The largest tilt [rad] of the real board from the told one the
+            probing is planned for: the moves between probes rise with it, and an estimate
+            tilted more is a fault.
         pattern: ``"circle"`` (the seed's: ``circle_center``, ``radius_m``, ``laps``,
             ``lap_duration_s``), or ``"raster"`` / ``"spiral"``: a coverage plan over the ink
             (:func:`qpwipe.behaviours.coverage.plan_wipe`, handed to the behaviour as
@@ -92,6 +110,10 @@ class WipingConfig:
     retract_speed_m_s: float = 0.05
     release_threshold_n: float = 1.0
     done_hold_s: float = 0.5
+    probe_points: int = 3
+    probe_speed_m_s: float = 0.015
+    probe_clearance_m: float = 0.005
+    probe_max_tilt_rad: float = 0.1396  # 8 deg: 5 deg about both x and y is 7.1 deg
     pattern: str = "circle"
     overlap: float = 0.2
     coverage_speed_m_s: float = 0.15
@@ -106,7 +128,8 @@ class WipingConfig:
             "radius_m", "lap_duration_s", "hover_height_m", "approach_velocity_m_s",
             "approach_acceleration_m_s2", "descend_speed_m_s", "descend_depth_m",
             "contact_threshold_n", "wipe_force_n", "force_ramp_s", "retract_distance_m",
-            "retract_speed_m_s", "coverage_speed_m_s", "coverage_acceleration_m_s2",
+            "retract_speed_m_s", "probe_speed_m_s", "probe_clearance_m",
+            "coverage_speed_m_s", "coverage_acceleration_m_s2",
             "guard_tracking_error_m", "guard_missing_force_depth_m",
         ):
             positive_float(name, getattr(self, name))
@@ -118,6 +141,17 @@ class WipingConfig:
             )
         if not isinstance(self.laps, int) or isinstance(self.laps, bool) or self.laps < 1:
             raise QpwipeValueError(f"laps must be an integer >= 1, got {self.laps!r}")
+        if (not isinstance(self.probe_points, int) or isinstance(self.probe_points, bool)
+                or self.probe_points not in (0, *range(3, MAX_PROBE_POINTS + 1))):
+            raise QpwipeValueError(
+                f"probe_points must be 0 (trust the told board) or an integer in [3, "
+                f"{MAX_PROBE_POINTS}], got {self.probe_points!r}"
+            )
+        tilt = finite_float("probe_max_tilt_rad", self.probe_max_tilt_rad)
+        if not 0.0 < tilt < 0.5:
+            raise QpwipeValueError(
+                f"probe_max_tilt_rad must be in (0, 0.5) rad, got {self.probe_max_tilt_rad!r}"
+            )
         if self.pattern not in PATTERNS:
             raise QpwipeValueError(f"pattern must be one of {PATTERNS}, got {self.pattern!r}")
         overlap = finite_float("overlap", self.overlap)

@@ -67,6 +67,9 @@ class ReferenceSink(Protocol):
     robot: RobotModel
     reference: ReferenceArrays
     """The arrays the behaviour writes the reference into; :meth:`step` tracks them."""
+    tool_position: NDArray[np.float64]
+    """The tool's position [m], base frame, at the state of the last :meth:`step` or
+    :meth:`hold`: a view the next one overwrites (reading it costs nothing)."""
     tracking_error: NDArray[np.float64]
     """The tool's position error ``p_ref - p`` [m], base frame, of the last :meth:`step`
     (its state against its reference), written in place by each step; zero before the
@@ -86,6 +89,15 @@ class ReferenceSink(Protocol):
 
     def release(self) -> None:
         """Leave contact: every axis tracks the reference again (nothing when not pressing)."""
+
+    def use_board(self, board_rotation: NDArray[np.float64]) -> None:
+        """Press on a board of frame ``board_rotation`` (columns: in-plane x, in-plane y,
+        normal; base frame) from the next contact on: checked and prepared here, a cost that
+        belongs off a transition's cycle.
+
+        Raises:
+            QpwipeValueError: ``board_rotation`` is not a rotation, or the sink is pressing.
+        """
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
         """The controller's torque [N m] for ``state``, tracking :attr:`reference`."""
@@ -134,6 +146,7 @@ class QPSink:
         self.reference = ReferenceArrays(r.position, r.velocity, r.acceleration, r.rotation,
                                          r.angular_velocity, r.angular_acceleration)
         self._first = PoseReference()  # the warm-up's reference, allocated once
+        self.tool_position = controller.terms.position
         # the tracking task's error, computed in each step's assembly (position, orientation)
         self.tracking_error = controller.diagnostics.tracking_error
         self.tracks_reference = True
@@ -156,6 +169,11 @@ class QPSink:
         if self._pressing:
             self._switch.leave()
             self._pressing = False
+
+    def use_board(self, board_rotation: NDArray[np.float64]) -> None:
+        if self._pressing:
+            raise QpwipeValueError("use_board: the sink is pressing; release the board first")
+        self._switch = self.controller.contact_switch(board_rotation)
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
         return self.controller.step(state)
@@ -215,6 +233,7 @@ class ImpedanceSink:
         self.command = controller.command
         self.robot = controller.robot
         self.reference = ReferenceArrays.zeros()
+        self.tool_position = controller.terms.position
         self.tracking_error = np.zeros(3)
         self.tracks_reference = False
         # the law has no force bound of its own: the QP's default stands for it
@@ -229,6 +248,11 @@ class ImpedanceSink:
 
     def release(self) -> None:
         self._depth = 0.0
+
+    def use_board(self, board_rotation: NDArray[np.float64]) -> None:
+        if self._depth > 0.0:
+            raise QpwipeValueError("use_board: the sink is pressing; release the board first")
+        self._normal = check_rotation("board_rotation", board_rotation)[:, 2].copy()
 
     def step(self, state: RobotState) -> NDArray[np.float64]:
         """The equilibrium pose from this cycle's reference, then the impedance law."""

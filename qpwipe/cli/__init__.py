@@ -265,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
                                   "(see qpwipe replay -h)")
     sub.add_parser("stub", help="serve the libfranka protocol on loopback (see qpwipe stub -h)")
     sub.add_parser("bench", help="measure the 1 kHz loop (see qpwipe bench -h)")
-    sub.add_parser("study", help="the seed's stiffness study and sweeps (see qpwipe study -h)")
+    sub.add_parser("study", help="the seed's stiffness study and the robustness grid "
+                                 "(see qpwipe study -h)")
     args = parser.parse_args(argv)
     if args.command != "wipe":
         parser.error(f"unknown command {args.command}")

@@ -16,7 +16,8 @@ from qpwipe.apps.wipe.log import WipeLog
 from qpwipe.behaviours.wiping import Phase, WipingBehaviour
 
 _PHASE_COLOURS = {
-    Phase.APPROACH: "#9ecae1", Phase.DESCEND: "#6baed6", Phase.WIPE: "#fdae6b",
+    Phase.APPROACH: "#9ecae1", Phase.PROBE: "#bcbddc", Phase.DESCEND: "#6baed6",
+    Phase.WIPE: "#fdae6b",
     Phase.RETRACT: "#a1d99b", Phase.RETURN: "#74c476", Phase.DONE: "#d9d9d9",
     Phase.FAULT: "#fb6a4a",
 }
