@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import pinocchio as pin
@@ -44,7 +44,21 @@ from qpwipe.motion.trajectory import PathTrajectory
 from qpwipe.robot.model import RobotModel
 
 if TYPE_CHECKING:
-    from qpwipe.apps.scenario import Scenario
+    from qpwipe.apps.scenario_sections import BoardConfig
+    from qpwipe.backends.mujoco.config import SceneConfig
+    from qpwipe.behaviours.config import WipingConfig
+
+
+class Scenario(Protocol):
+    """What the check reads of a scenario (a :class:`qpwipe.apps.scenario.Scenario`; a
+    protocol, so this module does not import the module that imports it)."""
+
+    @property
+    def task(self) -> WipingConfig: ...
+    @property
+    def scene(self) -> SceneConfig: ...
+    @property
+    def board(self) -> BoardConfig: ...
 
 POSITION_MARGIN_RAD = 0.05
 """How far [rad] inside its position limits every joint must stay along the planned motion: the

@@ -69,7 +69,6 @@ from qpwipe.apps.scenario_sections import (
 )
 from qpwipe.apps.scenario_toml import (
     SECTIONS,
-    scenario_to_dict,
     section_fields,
     write_toml,
 )
@@ -419,6 +418,40 @@ def _planned_motion_problems(scenario: Scenario) -> tuple[tuple[str, str], ...]:
     return cached
 
 
+def scenario_to_dict(scenario: Scenario) -> dict[str, dict[str, Any]]:
+    """The scenario as plain TOML-able tables."""
+
+    def table(obj: Any, section: str) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for name in section_fields(section):
+            value = getattr(obj, name)
+            if value is None:
+                continue
+            if isinstance(value, frozenset):
+                value = sorted(value)
+            if isinstance(value, tuple):
+                value = [list(v) if isinstance(v, tuple) else v for v in value]
+            out[name] = value
+        return out
+
+    return {
+        "robot": table(scenario.robot, "robot"),
+        "run": table(scenario.run, "run"),
+        "realtime": table(scenario.realtime, "realtime"),
+        "task": table(scenario.task, "task"),
+        "board": table(scenario.board, "board"),
+        "controller": table(scenario.controller, "controller"),
+        "solver": table(scenario.controller.solver, "solver"),
+        "impedance": table(scenario.impedance, "impedance"),
+        "scene": table(scenario.scene, "scene"),
+        "pad": table(scenario.scene.pad, "pad"),
+        "ink": table(scenario.ink, "ink"),
+        "perturbation": table(scenario.scene.perturbation, "perturbation"),
+        "sensor": table(scenario.sensor, "sensor"),
+        "output": table(scenario.output, "output"),
+    }
+
+
 def scenario_to_toml(scenario: Scenario | None = None) -> str:
     """The scenario (the defaults when None) as a TOML document."""
-    return write_toml(scenario if scenario is not None else Scenario())
+    return write_toml(scenario_to_dict(scenario if scenario is not None else Scenario()))

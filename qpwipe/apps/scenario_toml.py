@@ -1,14 +1,14 @@
 """The scenario's tables: which settings object each section builds (:data:`SECTIONS`), the
-keys a file may set (:func:`section_fields`), and the scenario written back as TOML
-(:func:`scenario_to_dict`, :func:`write_toml`), the format ``qpwipe wipe --print-config`` prints
-and a run folder's ``scenario.toml`` holds.
+keys a file may set (:func:`section_fields`), and the tables written as TOML
+(:func:`write_toml`, from :func:`qpwipe.apps.scenario.scenario_to_dict`): the format
+``qpwipe wipe --print-config`` prints and a run folder's ``scenario.toml`` holds.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from qpwipe.apps.ink_section import InkConfig
 from qpwipe.apps.scenario_sections import BoardConfig, OutputConfig, RobotConfig, RunConfig
@@ -20,9 +20,6 @@ from qpwipe.control.solver import SolverSettings
 from qpwipe.errors import ConfigError
 from qpwipe.realtime.hygiene import RealtimeConfig
 from qpwipe.robot.model import PadGeometry
-
-if TYPE_CHECKING:
-    from qpwipe.apps.scenario import Scenario
 
 SECTIONS: dict[str, type] = {
     "task": WipingConfig,
@@ -62,40 +59,6 @@ def section_fields(section: str) -> dict[str, dataclasses.Field[Any]]:
     }
 
 
-def scenario_to_dict(scenario: Scenario) -> dict[str, dict[str, Any]]:
-    """The scenario as plain TOML-able tables."""
-
-    def table(obj: Any, section: str) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for name in section_fields(section):
-            value = getattr(obj, name)
-            if value is None:
-                continue
-            if isinstance(value, frozenset):
-                value = sorted(value)
-            if isinstance(value, tuple):
-                value = [list(v) if isinstance(v, tuple) else v for v in value]
-            out[name] = value
-        return out
-
-    return {
-        "robot": table(scenario.robot, "robot"),
-        "run": table(scenario.run, "run"),
-        "realtime": table(scenario.realtime, "realtime"),
-        "task": table(scenario.task, "task"),
-        "board": table(scenario.board, "board"),
-        "controller": table(scenario.controller, "controller"),
-        "solver": table(scenario.controller.solver, "solver"),
-        "impedance": table(scenario.impedance, "impedance"),
-        "scene": table(scenario.scene, "scene"),
-        "pad": table(scenario.scene.pad, "pad"),
-        "ink": table(scenario.ink, "ink"),
-        "perturbation": table(scenario.scene.perturbation, "perturbation"),
-        "sensor": table(scenario.sensor, "sensor"),
-        "output": table(scenario.output, "output"),
-    }
-
-
 def _toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -110,9 +73,9 @@ def _toml_value(value: Any) -> str:
     raise ConfigError(f"cannot write {value!r} as TOML")
 
 
-def write_toml(scenario: Scenario) -> str:
-    """``scenario`` as a TOML document, each section's notes included."""
-    data = scenario_to_dict(scenario)
+def write_toml(data: dict[str, dict[str, Any]]) -> str:
+    """A scenario's tables (:func:`qpwipe.apps.scenario.scenario_to_dict`) as a TOML document,
+    each section's notes included."""
     lines = ["# qpwipe wiping scenario: units are m, s, N, rad (see qpwipe/apps/scenario.py)"]
     for section, values in data.items():
         lines.append("")
@@ -136,5 +99,5 @@ SECTION_NOTES = {
 }
 
 
-__all__ = ["NESTED", "SECTIONS", "SECTION_NOTES", "SKIPPED", "scenario_to_dict", "section_fields",
+__all__ = ["NESTED", "SECTIONS", "SECTION_NOTES", "SKIPPED", "section_fields",
            "write_toml"]

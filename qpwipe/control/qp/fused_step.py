@@ -25,7 +25,7 @@ the functions it calls.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numba import carray, types
@@ -45,8 +45,26 @@ from qpwipe.errors import QpwipeValueError
 from qpwipe.robot.dynamics import TERMS, N
 
 if TYPE_CHECKING:
-    from qpwipe.control.controller import Controller
+    from qpwipe.control.solver import QPProblem
+    from qpwipe.robot.dynamics import DynamicsTerms
     from qpwipe.robot.state import RobotState
+
+
+class FusedOwner(Protocol):
+    """What :class:`FusedStep` reads from the controller it steps (a
+    :class:`~qpwipe.control.controller.Controller`; a protocol, so this module does not
+    import the controller that imports it)."""
+
+    @property
+    def problem(self) -> QPProblem: ...
+    @property
+    def terms(self) -> DynamicsTerms: ...
+    @property
+    def parts_buffer(self) -> NDArray[np.float64]: ...
+    @property
+    def _command_buffer(self) -> NDArray[np.float64]: ...
+    @property
+    def _active(self) -> NDArray[np.bool_]: ...
 
 # The address table's slots.
 (PINOCCHIO_SLOT, TERMS_SLOT, PARTS_SLOT, PROBLEM_SLOT, PROBLEM_SIZE_SLOT, X_SLOT,
@@ -123,7 +141,7 @@ class FusedStep:
 
     __slots__ = ("_arrays", "problem", "solver", "table")
 
-    def __init__(self, controller: Controller, solver: ActiveSetSolver) -> None:
+    def __init__(self, controller: FusedOwner, solver: ActiveSetSolver) -> None:
         problem = controller.problem
         if solver.n != NX or solver.n_in != problem.n_in:
             raise QpwipeValueError(
