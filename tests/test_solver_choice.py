@@ -142,9 +142,9 @@ def test_whole_runs_command_the_same_torques(runs) -> None:
 # ----------------------------------------------------------------- the fused step
 SHORT_TASK = {"laps": 1, "lap_duration_s": 1.5, "force_ramp_s": 0.2, "done_hold_s": 0.1,
               "descend_speed_m_s": 0.03, "hover_height_m": 0.01, "approach_velocity_m_s": 0.5,
-              "approach_acceleration_m_s2": 2.0}
+              "approach_acceleration_m_s2": 2.0, "probe_points": 0}
 """The whole task in about 5900 cycles (free space, contact, a fast lap with torque rows
-active, lift-off)."""
+active, lift-off), on the board it is told (no probes: they would add 8 s of touches)."""
 
 
 def parts_one_by_one(ctrl: Controller, state: RobotState) -> SolveStatus:
