@@ -28,7 +28,7 @@ FORCE_RMS_BOUND_N = 1.0
 """The simulation's target. A command that misses its cycle makes the stub reuse the last
 torque (as the robot does); with both processes sleeping in short pieces (LoopConfig and
 StubConfig's chunked sleeps) about 0.2 % of the commands miss on these shared 2-core machines,
-and the force error measured here is 0.13 N (docs/benchmarks.md)."""
+and the force error measured here is 0.13 N."""
 
 
 @pytest.mark.slow
