@@ -40,13 +40,15 @@ from qpwipe.behaviours.phases import (
     lap_time_law,
     wipe_orientation,
 )
+from qpwipe.behaviours.probing import BoardProbing
 from qpwipe.behaviours.sinks import ReferenceSink
+from qpwipe.errors import QpwipeValueError
 from qpwipe.motion.coverage import CoveragePlan, Transition
 from qpwipe.motion.path_timing import VelocityLimitedProfile
 from qpwipe.motion.paths import ArcLengthPath, CircularPath
 from qpwipe.motion.profiles import TimeLaw
 
-__all__ = ["PassLink", "WipePlan", "WipePlanner"]
+__all__ = ["PassLink", "WipePlan", "WipePlanner", "checked_plan", "duration_bound_s"]
 
 FloatArray = NDArray[np.float64]
 
@@ -235,3 +237,45 @@ class WipePlanner:
         if plan is None:  # pragma: no cover - pieces ends with the plan
             raise RuntimeError("WipePlanner.pieces ended without a plan (internal error)")
         return plan
+
+
+def checked_plan(plan: CoveragePlan | None, path: ArcLengthPath | None,
+                  time_law: TimeLaw | None, pattern: str) -> CoveragePlan | None:
+    """``plan`` when it is one and comes alone (no path, no time law); None for none, when a
+    path is given or the config's pattern is the circle."""
+    if plan is None:
+        if path is None and pattern != "circle":
+            raise QpwipeValueError(
+                f"config.pattern = {pattern!r} needs a coverage plan over the ink: "
+                "plan=qpwipe.behaviours.coverage.plan_wipe(mask, config)"
+            )
+        return None
+    if not isinstance(plan, CoveragePlan) or not plan.passes:
+        raise QpwipeValueError(f"plan must be a CoveragePlan with passes, got {plan!r}")
+    if path is not None or time_law is not None:
+        raise QpwipeValueError("give either a plan or a path (and time law), not both")
+    return plan
+
+
+def duration_bound_s(cfg: WipingConfig, approach_m: float, return_s: float,
+                     passes: tuple[ContactPass, ...], links: tuple[PassLink, ...],
+                     probing: BoardProbing | None) -> float:
+    """A generous upper bound [s] on a wiping task's duration (for log preallocation): the
+    approach of ``approach_m`` [m] and the return of ``return_s`` [s], each pass's descent,
+    force ramps, stroke and lift, each link's slide or travel, the probes."""
+    travel = (approach_m / cfg.approach_velocity_m_s
+              + cfg.approach_velocity_m_s / cfg.approach_acceleration_m_s2 + return_s)
+    descend = (cfg.hover_height_m + cfg.descend_depth_m) / cfg.descend_speed_m_s + 1.0
+    retract = cfg.retract_distance_m / cfg.retract_speed_m_s + 1.0
+    touch = descend + 2 * cfg.force_ramp_s + retract
+    total = travel + touch + sum(float(p.stroke.time_law.t_f) for p in passes)
+    for link in links:
+        if link.slide is not None:
+            total += float(link.slide.time_law.t_f)
+        if link.travel is not None:
+            total += link.travel.profile.t_f + touch
+    if probing is not None:  # the probes, the move to the stroke (a turn of at most 0.5 rad:
+        # 1.5 s), its short descent
+        total += (probing.expected_duration_s + 1.5
+                  + (cfg.probe_clearance_m + cfg.descend_depth_m) / cfg.descend_speed_m_s + 1.0)
+    return total + cfg.done_hold_s + 2.0

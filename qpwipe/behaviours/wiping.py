@@ -2,68 +2,23 @@
 along any path on the board with any force profile.
 
 :class:`WipingBehaviour` sets a controller's references every cycle, so that its
-:meth:`WipingBehaviour.step` runs the whole task (the pieces: :mod:`qpwipe.behaviours.phases`):
-
-``APPROACH``
-    a :class:`~qpwipe.behaviours.phases.PoseSegment` from the tool's pose to
-    ``hover_height_m`` above the path's start point (above the first probe's point with
-    ``probe_points``);
-``PROBE``
-    with ``probe_points`` (the default), touches of the board at a few points of the path
-    (:class:`~qpwipe.behaviours.probing.BoardProbing`), the plane fitted to them, and, while
-    the last probe lifts off, the stroke planned again on that plane, one piece a cycle
-    (:meth:`WipingBehaviour._plan_on_estimate`); then a move to ``probe_clearance_m`` above
-    the path's start on the estimated plane, the pad turned parallel to it. From then on the
-    board is the estimate (:attr:`WipingBehaviour.surface`);
-``DESCEND``
-    along the board normal, slowly, until the pressing force exceeds ``contact_threshold_n``
-    (the seed's 5 N; a :class:`~qpwipe.behaviours.phases.Descent`); the force task takes
-    over the normal from the measured force;
-``WIPE``
-    the path under its time law (by default the config's circle, ``laps`` laps under one
-    trapezoid over the arc length) pressed with the force profile (by default the ramp to
-    ``wipe_force_n``): a :class:`~qpwipe.behaviours.phases.Stroke`;
-``RETRACT``
-    the force ramped down, the normal handed back to tracking, the tool lifted along the
-    normal until free (a :class:`~qpwipe.behaviours.phases.LiftOff`);
-``RETURN``
-    a move home; then ``DONE`` (holding).
-``FAULT``
-    on a solver failure, a guard's reason (:mod:`qpwipe.behaviours.guards`: a joint limit or
-    near it, a force above ``max_force_n``, the tool off its reference, a force missing past
-    the board), a state the controller rejects, no contact where the board should be (a
-    descent or a probe past it), or a probed plane tilted more than ``probe_max_tilt_rad``:
-    the safe hold torque from then on, with the reason recorded.
-
-Every motion after the approach is planned when the behaviour is built, and the contact switch
-is checked then; a transition only starts the next motion (``start_at``) and flips the switch:
-planning on the transition's cycle cost 0.35-4.9 ms in the paced loop, with the planning code
-cold after seconds unused (docs/benchmarks.md, "The transitions"). The one exception is the
-stroke on a probed plane, which cannot be known before: it is planned during the last probe's
-lift, a piece a cycle, off any transition, and the time of each piece is kept
-(:attr:`WipingBehaviour.planning_us`).
-
-The descent, stroke and lift-off of one path make a
-:class:`~qpwipe.behaviours.phases.ContactPass`; the behaviour holds a tuple of them
-(:attr:`WipingBehaviour.passes`) and a tuple of guards (:attr:`WipingBehaviour.guards`,
-checked every cycle before anything moves), the places where more passes and more guards go.
-
-A coverage plan (``plan=``, a :class:`~qpwipe.motion.coverage.CoveragePlan` in the board
-frame, see :func:`qpwipe.behaviours.coverage.plan_wipe`) gives one pass per planned pass, each
-stroke under a :class:`~qpwipe.motion.path_timing.VelocityLimitedProfile` at the plan's
-limits, and one :class:`PassLink` between consecutive passes: a ``slide`` is a stroke in
-contact along the planned transition (the next pass then starts at once, its force profile's
-clock running on), a ``lift`` is the pass's lift-off (``RETRACT``), a move in the air to the
-next pass's hover point (``APPROACH`` again) and its descent (``DESCEND``). Every one of those
-moves is planned when the behaviour is built, and again on a probed plane; the probes
-then touch points of all the plan's passes.
+:meth:`WipingBehaviour.step` runs the whole task, phase by phase (:class:`Phase`): ``APPROACH``
+to above the path's start (or the first probe's point), ``PROBE`` (touches of the board at a
+few points, the plane fitted, the stroke planned again on it:
+:mod:`qpwipe.behaviours.probing`), ``DESCEND`` to contact (the seed's 5 N), ``WIPE`` (the path
+under its time law, pressed with the force profile; a coverage plan's passes with their slides
+and lifts), ``RETRACT``, ``RETURN`` home, then ``DONE``; ``FAULT`` with the safe hold on a
+solver failure, a guard (:mod:`qpwipe.behaviours.guards`), a rejected state, no contact where
+the board should be, or a probed plane tilted too far. The pieces are in
+:mod:`qpwipe.behaviours.phases`. Every motion after the approach is planned when the behaviour
+is built, so a transition only starts the next one. docs/wiping.md describes each phase, the
+passes and links of a coverage plan, and why nothing is planned on a transition.
 
 Everything is in the base frame, in m, s, N, rad.
 """
 
 from __future__ import annotations
 
-import enum
 import time
 from collections.abc import Iterator
 from typing import Literal, TypeVar
@@ -75,6 +30,7 @@ from qpwipe.behaviours.base import Guard
 from qpwipe.behaviours.board import Board, check_on_board
 from qpwipe.behaviours.config import WipingConfig
 from qpwipe.behaviours.guards import MissingForceGuard, task_guards
+from qpwipe.behaviours.phase import Phase
 from qpwipe.behaviours.phases import (
     ContactWatch,
     Descent,
@@ -83,10 +39,16 @@ from qpwipe.behaviours.phases import (
     PoseSegment,
     Stroke,
 )
-from qpwipe.behaviours.plan import PassLink, WipePlan, WipePlanner
+from qpwipe.behaviours.plan import (
+    PassLink,
+    WipePlan,
+    WipePlanner,
+    checked_plan,
+    duration_bound_s,
+)
 from qpwipe.behaviours.probing import BoardEstimate, BoardProbing, choose_probe_points
 from qpwipe.behaviours.sinks import DrivenController, make_sink
-from qpwipe.errors import InvalidStateError, QpwipeValueError
+from qpwipe.errors import InvalidStateError
 from qpwipe.motion.coverage import CoveragePlan
 from qpwipe.motion.paths import ArcLengthPath
 from qpwipe.motion.profiles import TimeLaw
@@ -102,19 +64,6 @@ APPROACH_REUSE_RAD = 1e-5
 first cycle for that cycle to start the approach planned in the warm-up. Its reference then
 starts within about 1e-5 m of the tool (the arm reaches about 1 m); an arm at rest moves
 less."""
-
-
-class Phase(enum.IntEnum):
-    """Phases of the wiping task, in the order they normally happen."""
-
-    APPROACH = 0
-    PROBE = 1
-    DESCEND = 2
-    WIPE = 3
-    RETRACT = 4
-    RETURN = 5
-    DONE = 6
-    FAULT = 7
 
 
 _WIPE = Phase.WIPE
@@ -148,7 +97,7 @@ class WipingBehaviour:
             (:class:`~qpwipe.behaviours.phases.ContactRamp`). With a plan, its clock starts at
             each contact and its ``s_m`` is the arc length along each stroke.
         plan: A :class:`~qpwipe.motion.coverage.CoveragePlan` in the board frame (instead of
-            ``path`` and ``time_law``): its passes and transitions, see the module docstring.
+            ``path`` and ``time_law``): its passes and transitions, see docs/wiping.md.
 
     Attributes:
         phase: Current :class:`Phase`.
@@ -221,8 +170,8 @@ class WipingBehaviour:
         self.guards: tuple[Guard, ...] = task_guards(self.sink, self.board, cfg)
         self._guard_checks = tuple(guard.check for guard in self.guards)
         self._watch = ContactWatch(cfg.contact_lost_threshold_n, self.events)
-        # every motion after the approach planned here, once (the module docstring says why)
-        self.plan = _checked_plan(plan, path, time_law, cfg.pattern)
+        # every motion after the approach planned here, once (docs/wiping.md says why)
+        self.plan = checked_plan(plan, path, time_law, cfg.pattern)
         self.planner = WipePlanner(self.sink, self.board, cfg, path, path_frame, time_law,
                                    force_profile, self._watch, self.events, self.home_position,
                                    self.home_rotation, coverage=self.plan)
@@ -271,7 +220,7 @@ class WipingBehaviour:
 
     def _plan_on_estimate(self) -> Iterator[None]:
         """The task planned again on the probed plane, a piece per ``next`` (a cycle of the
-        last probe's lift; the module docstring says why): the estimate, the contact switch,
+        last probe's lift; docs/wiping.md says why): the estimate, the contact switch,
         the :class:`~qpwipe.behaviours.plan.WipePlanner` pieces, the move to the stroke's
         start; then the plan is the task's. Each piece's time goes to :attr:`planning_us`.
         An estimate :meth:`~qpwipe.behaviours.probing.BoardEstimate.refusal` refuses is a
@@ -568,41 +517,6 @@ class WipingBehaviour:
     @property
     def expected_duration_s(self) -> float:
         """A generous upper bound on the task's duration [s] (for log preallocation)."""
-        cfg = self.config
-        approach = float(np.linalg.norm(self.hover_point - self.home_position))
-        travel = (approach / cfg.approach_velocity_m_s
-                  + cfg.approach_velocity_m_s / cfg.approach_acceleration_m_s2
-                  + self._return.profile.t_f)
-        descend = (cfg.hover_height_m + cfg.descend_depth_m) / cfg.descend_speed_m_s + 1.0
-        retract = cfg.retract_distance_m / cfg.retract_speed_m_s + 1.0
-        touch = descend + 2 * cfg.force_ramp_s + retract
-        total = travel + touch + sum(float(p.stroke.time_law.t_f) for p in self.passes)
-        for link in self.links:
-            if link.slide is not None:
-                total += float(link.slide.time_law.t_f)
-            if link.travel is not None:
-                total += link.travel.profile.t_f + touch
-        if self.probing is not None:  # the probes, the move to the stroke (a turn of at most
-            # 0.5 rad: 1.5 s), its short descent
-            total += (self.probing.expected_duration_s + 1.5
-                      + (cfg.probe_clearance_m + cfg.descend_depth_m) / cfg.descend_speed_m_s
-                      + 1.0)
-        return total + cfg.done_hold_s + 2.0
-
-
-def _checked_plan(plan: CoveragePlan | None, path: ArcLengthPath | None,
-                  time_law: TimeLaw | None, pattern: str) -> CoveragePlan | None:
-    """``plan`` when it is one and comes alone (no path, no time law); None for none, when a
-    path is given or the config's pattern is the circle."""
-    if plan is None:
-        if path is None and pattern != "circle":
-            raise QpwipeValueError(
-                f"config.pattern = {pattern!r} needs a coverage plan over the ink: "
-                "plan=qpwipe.behaviours.coverage.plan_wipe(mask, config)"
-            )
-        return None
-    if not isinstance(plan, CoveragePlan) or not plan.passes:
-        raise QpwipeValueError(f"plan must be a CoveragePlan with passes, got {plan!r}")
-    if path is not None or time_law is not None:
-        raise QpwipeValueError("give either a plan or a path (and time law), not both")
-    return plan
+        return duration_bound_s(self.config, float(np.linalg.norm(self.hover_point
+                                                                  - self.home_position)),
+                                self._return.profile.t_f, self.passes, self.links, self.probing)
