@@ -1,11 +1,11 @@
 """The safe hold's torque: brake every joint to rest, then hold the arm against gravity.
 
 The controller falls back to this torque when its QP has no solution, and a behaviour commands
-it from a fault on. It must be safe from any state the QP leaves behind, at speed included, so
-it does more than damp: joint damping alone lets the arm's momentum flow from one joint into
-another (the mass matrix couples them), and a joint can coast past its velocity limit after a
-fault at speed. Here every joint is decelerated towards rest through the arm's own dynamics
-(the law, :func:`safe_stop_torque`):
+it from a fault on, so it starts from whatever state the QP leaves behind, at speed included.
+It does more than damp (joint damping alone let the FR3 coast 0.47 rad per joint from half of
+its velocity limits, where this law stops it within 0.11 rad: ``tests/test_safe_stop.py``):
+every joint is decelerated towards rest through the arm's own dynamics (the law,
+:func:`safe_stop_torque`):
 
     ddq_brake = -clip(dq / brake_time_s, -ddq_max, ddq_max)
     tau = M(q) ddq_brake + h(q, dq) - d dq,    d_i = min(safe_damping, DAMPING_CAP M_ii / dt)
@@ -19,8 +19,11 @@ is stable only while ``d dt / M_ii < 2``: the FR3's joint 7 has ``M_77 = 0.0019 
 
 The result is clipped to the box of :class:`~qpwipe.control.limits.torque.TorqueBounds` (the
 torque limits, and the torque-rate limit from the last command), so the command changes only
-as a Franka accepts; that rate limit is also what delays the braking after a fault that came
-while the QP was accelerating hard.
+as a Franka accepts. That clip is per joint, and it is what this law cannot get around: after a
+fault that came while the QP was accelerating hard, the command ramps down at the rate limit
+while the joint keeps speeding up, and the joints' clipped torques no longer cancel their
+coupling, so a joint near its velocity limit can pass it (``tests/test_guards.py`` records
+one such case as a strict xfail).
 """
 
 from __future__ import annotations
