@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import json
+import math
 import os
 import signal
 import threading
@@ -871,6 +872,8 @@ class LateSleeper:
         self.late = late
         self.late_by_ns = late_by_ns
         self.deadlines: list[int] = []
+        self.returned: dict[int, int] = {}
+        """When each late call returned [ns, perf_counter]: the wake the loop reads."""
 
     def __call__(self, deadline_ns: int, chunk_ns: int) -> bool:
         call = len(self.deadlines)
@@ -878,6 +881,7 @@ class LateSleeper:
         if call in self.late:
             while time.perf_counter_ns() < deadline_ns + self.late_by_ns:
                 pass
+            self.returned[call] = time.perf_counter_ns()
             return True
         return time.perf_counter_ns() < deadline_ns
 
@@ -911,10 +915,20 @@ def test_a_late_wake_spins_the_next_waits(
     if spin_s is None:
         assert report.spun_waits == 0 and np.all(spun == 0)
     else:
-        # each stretch ends 50.3 (70.3) ms after its late tick: 50 (70) ticks, more only if
-        # the host stalled the loop right at the wake (uncapped, the second would be 100)
+        # each stretch spins the ticks before its wake plus 50 (70) ms: 50 (70) ticks after a
+        # wake 0.3 ms late (uncapped, the second would be 100), more only when the host
+        # stalled the loop at the wake, by as many ticks as the wake came later (the stretch
+        # lengths follow the loop's rule from the wakes the sleeper measured)
+        spin_until, next_ns = -math.inf, 50 * MS
         for call, ticks in zip(late_calls, (50, 70, 50), strict=True):
-            assert ticks <= spun[call] <= ticks + 15, (call, spun[call])
+            woke, tick = sleeper.returned[call], sleeper.deadlines[call] + margin_ns
+            if woke - spin_until > 70 * MS:
+                next_ns = 50 * MS
+            stretch_ns, spin_until = next_ns, woke + next_ns
+            next_ns = min(2 * next_ns, 70 * MS)
+            expected = math.ceil((woke - tick + stretch_ns) / MS) - 1
+            assert ticks <= spun[call] <= expected + 1, (call, spun[call], expected)
+            assert expected <= ticks + 1 or woke - tick > 1 * MS  # late only through a stall
         assert np.all(np.delete(spun, late_calls) == 0)
         assert report.spun_waits == spun.sum()
     summary = report.summary()
