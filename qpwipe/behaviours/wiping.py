@@ -5,7 +5,7 @@ along any path on the board with any force profile.
 :meth:`WipingBehaviour.step` runs the whole task, phase by phase (:class:`Phase`): ``APPROACH``
 to above the path's start (or the first probe's point), ``PROBE`` (touches of the board at a
 few points, the plane fitted, the stroke planned again on it:
-:mod:`qpwipe.behaviours.probing`), ``DESCEND`` to contact (the seed's 5 N), ``WIPE`` (the path
+:mod:`qpwipe.behaviours.probe_phase`), ``DESCEND`` to contact (the seed's 5 N), ``WIPE`` (the path
 under its time law, pressed with the force profile; a coverage plan's passes with their slides
 and lifts), ``RETRACT``, ``RETURN`` home, then ``DONE``; ``FAULT`` with the safe hold on a
 solver failure, a guard (:mod:`qpwipe.behaviours.guards`), a rejected state, no contact where
@@ -19,8 +19,6 @@ Everything is in the base frame, in m, s, N, rad.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Iterator
 from typing import Literal, TypeVar
 
 import numpy as np
@@ -29,7 +27,7 @@ from numpy.typing import NDArray
 from qpwipe.behaviours.base import Guard
 from qpwipe.behaviours.board import Board, check_on_board
 from qpwipe.behaviours.config import WipingConfig
-from qpwipe.behaviours.guards import MissingForceGuard, task_guards
+from qpwipe.behaviours.guards import task_guards
 from qpwipe.behaviours.phase import Phase
 from qpwipe.behaviours.phases import (
     ContactWatch,
@@ -46,7 +44,8 @@ from qpwipe.behaviours.plan import (
     checked_plan,
     duration_bound_s,
 )
-from qpwipe.behaviours.probing import BoardEstimate, BoardProbing, choose_probe_points
+from qpwipe.behaviours.probe_phase import ProbePhase
+from qpwipe.behaviours.probing import BoardEstimate, BoardProbing
 from qpwipe.behaviours.sinks import DrivenController, make_sink
 from qpwipe.errors import InvalidStateError
 from qpwipe.motion.coverage import CoveragePlan
@@ -176,7 +175,8 @@ class WipingBehaviour:
                                    force_profile, self._watch, self.events, self.home_position,
                                    self.home_rotation, coverage=self.plan)
         self.time_law, self.force_profile = self.planner.time_law, self.planner.force_profile
-        self._use(self.planner.plan(self.board, cfg.hover_height_m))
+        told_plan = self.planner.plan(self.board, cfg.hover_height_m)
+        self._use(told_plan)
         for planned in self.passes:
             check_on_board(self.board, planned.stroke.path, planned.stroke.time_law)
         for link in self.links:
@@ -186,20 +186,16 @@ class WipingBehaviour:
         self._contact_t = 0.0
         self._contact_force = 0.0
         self.hover_point = self._pass.descent.hover_point
+        self._probe_phase: ProbePhase | None = None
         self.probing: BoardProbing | None = None
         self.board_estimate: BoardEstimate | None = None
         self.planning_us: list[float] = []
         if cfg.probe_points:
-            others = [(p.stroke.path, p.stroke.time_law) for p in self.passes[1:]]
-            points = choose_probe_points(self.path, self.time_law, cfg.probe_points, others)
-            self.probing = BoardProbing(self.sink, self.board, points, self.wipe_rotation, cfg,
-                                        self.events)
-            self.hover_point = self.probing.hover_point
-        self._replan: Iterator[None] | None = None
-        self._replanned = False
-        self._to_stroke: PoseSegment | None = None
-        self._to_stroke_started = False
-        self._now = 0.0
+            self._probe_phase = ProbePhase(self.sink, self.board, self.guards, self.planner,
+                                           told_plan, cfg, self.events)
+            self.probing = self._probe_phase.probing
+            self.planning_us = self._probe_phase.planning_us
+            self.hover_point = self._probe_phase.hover_point
         self._approach: PoseSegment | None = None
         self._t0 = 0.0
         self._started = False
@@ -217,46 +213,6 @@ class WipingBehaviour:
         self._stroke = self._pass.stroke
         self._return = plan.back
         self.touch_point = self._pass.stroke.start_point
-
-    def _plan_on_estimate(self) -> Iterator[None]:
-        """The task planned again on the probed plane, a piece per ``next`` (a cycle of the
-        last probe's lift; docs/wiping.md says why): the estimate, the contact switch,
-        the :class:`~qpwipe.behaviours.plan.WipePlanner` pieces, the move to the stroke's
-        start; then the plan is the task's. Each piece's time goes to :attr:`planning_us`.
-        An estimate :meth:`~qpwipe.behaviours.probing.BoardEstimate.refusal` refuses is a
-        fault."""
-        cfg, clock, times = self.config, time.perf_counter, self.planning_us
-        probing = self._require(self.probing)
-        start = clock()
-        estimate = probing.estimate(self.sink.robot.pad.radius_m)
-        refusal = estimate.refusal(cfg.probe_max_tilt_rad)
-        if refusal is not None:
-            self._fault(self._now, refusal)
-            return
-        self.events.append((self._now, estimate.describe()))
-        times.append((clock() - start) * 1e6)
-        yield
-        start = clock()
-        self.sink.use_board(estimate.board.R)
-        for guard in self.guards:  # the force must appear at the estimated board from now on
-            if isinstance(guard, MissingForceGuard):
-                guard.set_board(estimate.board)
-        times.append((clock() - start) * 1e6)
-        yield
-        plan = None
-        for piece in self.planner.pieces(estimate.board, cfg.probe_clearance_m, times):
-            plan = piece
-            yield
-        start = clock()
-        plan = self._require(plan)
-        hover = plan.passes[0].descent.hover_point
-        self._to_stroke = PoseSegment(probing.end_point, hover, self.wipe_rotation,
-                                      plan.wipe_rotation, cfg.approach_velocity_m_s,
-                                      cfg.approach_acceleration_m_s2, 0.0)
-        self.board_estimate = estimate
-        self._use(plan)  # from here on the board is the estimate
-        self._replanned = True
-        times.append((clock() - start) * 1e6)
 
     # ---------------------------------------------------------------- helpers
     @property
@@ -389,9 +345,9 @@ class WipingBehaviour:
             approach = self._require(self._approach)
             approach.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
             if t >= approach.t_end:
-                if self.probing is not None:
+                if self._probe_phase is not None:
                     self._enter(Phase.PROBE, t)
-                    self.probing.start_at(t)
+                    self._probe_phase.start_at(t)
                 else:
                     self._enter(Phase.DESCEND, t)
                     self._pass.descent.start_at(t)
@@ -443,35 +399,19 @@ class WipingBehaviour:
                 self.done = True
 
     def _probe(self, t: float) -> None:
-        """One PROBE cycle at ``t`` [s]: the probes; once every probe has touched, a piece of
-        the stroke's planning per cycle while the last one lifts; then the move to the
-        stroke's start, and DESCEND."""
-        if self._to_stroke_started:
-            move = self._require(self._to_stroke)
-            move.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
-            if t >= move.t_end:
-                self._enter(Phase.DESCEND, t)
-                self._pass.descent.start_at(t)
-            return
-        probing = self._require(self.probing)
-        status = probing.step(t, self.measured_force_n)
-        if status == BoardProbing.MISSED:
-            self._fault(t, f"no contact: probe {probing.count + 1} descended past where the "
-                           f"board can be without reaching {self.config.contact_threshold_n} N")
-            return
-        if probing.count == len(probing.points) and not self._replanned:
-            if self._replan is None:  # the last touch's cycle: a generator, nothing run yet
-                self._replan = self._plan_on_estimate()
-            else:
-                self._now = t
-                next(self._replan, None)
-                if self.phase is _FAULT:
-                    return
-        if status == BoardProbing.LIFTED and self._replanned:
-            move = self._require(self._to_stroke)
-            move.start_at(t)
-            move.sample(t, self._p, self._v, self._a, self._R, self._w, self._dw)
-            self._to_stroke_started = True
+        """One PROBE cycle at ``t`` [s] (:class:`~qpwipe.behaviours.probe_phase.ProbePhase`):
+        the task made the plan on the estimate once it is ready, DESCEND once the move to
+        the stroke's start has ended, FAULT when a probe missed or the estimate is refused."""
+        probe = self._require(self._probe_phase)
+        outcome = probe.step(t, self.measured_force_n)
+        if outcome == ProbePhase.AT_STROKE:
+            self._enter(Phase.DESCEND, t)
+            self._pass.descent.start_at(t)
+        elif outcome == ProbePhase.PLANNED:
+            self.board_estimate = probe.board_estimate
+            self._use(self._require(probe.plan))  # from here on the board is the estimate
+        elif outcome == ProbePhase.FAILED:
+            self._fault(t, str(probe.failure))
 
     def _wipe(self, t: float) -> None:
         """One WIPE cycle at time ``t`` [s]: the stroke (force, path, contact watch) and, when
