@@ -22,7 +22,7 @@ from qpwipe.control.qp._factors import (
     back_substitute,
     drop,
     inlined,
-    normal,
+    normal_norms,
     reset_J,
 )
 from qpwipe.control.qp.active_set_layout import (
@@ -142,13 +142,7 @@ def install(C: Array, l: Array, u: Array, lb: Array, ub: Array, J: Array, R: Arr
         if not 0 <= i < n + n_in or k == n or side[i] != 0.0 or not math.isfinite(
                 bound_of(l, u, lb, ub, n_in, code)):
             continue
-        normal(J, C, n_in, code, d)
-        norm2 = 0.0
-        rest2 = 0.0
-        for col in range(n):
-            norm2 += d[col] * d[col]
-            if col >= k:
-                rest2 += d[col] * d[col]
+        norm2, rest2 = normal_norms(J, C, n_in, code, d, k)
         if rest2 <= dependence_tol * dependence_tol * norm2:
             continue
         add_normal(J, R, d, v, k)
@@ -216,13 +210,7 @@ def iterate(C: Array, l: Array, u: Array, lb: Array, ub: Array, L: Array, invers
                 status = MAX_ITERATIONS
                 break
             iterations += 1
-            normal(J, C, n_in, code, d)
-            norm2 = 0.0
-            rest2 = 0.0
-            for col in range(n):
-                norm2 += d[col] * d[col]
-                if col >= k:
-                    rest2 += d[col] * d[col]
+            norm2, rest2 = normal_norms(J, C, n_in, code, d, k)
             back_substitute(R, d, r, k)  # the active multipliers' rate of change
             partial = math.inf
             blocking = -1

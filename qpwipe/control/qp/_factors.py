@@ -105,6 +105,20 @@ def normal(J: Array, C: Array, n_in: int, code: float, d: Array) -> None:  # pra
         d[col] = sign * s
 
 
+
+@inlined
+def normal_norms(J: Array, C: Array, n_in: int, code: float, d: Array,
+                 k: int) -> tuple[float, float]:  # pragma: no cover
+    """``d = J^T n`` for constraint ``code`` (:func:`normal`) and the squared lengths of
+    ``d`` and of ``d[k:]``, its part off the span of the ``k`` active normals."""
+    normal(J, C, n_in, code, d)
+    norm2 = 0.0
+    rest2 = 0.0
+    for col in range(J.shape[0]):
+        norm2 += d[col] * d[col]
+        if col >= k:
+            rest2 += d[col] * d[col]
+    return norm2, rest2
 @inlined
 def add_normal(J: Array, R: Array, d: Array, v: Array, k: int) -> None:  # pragma: no cover
     """Append the normal with ``d = J^T n`` as active column ``k``: one Householder
