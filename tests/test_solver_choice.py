@@ -210,26 +210,6 @@ def test_the_fused_step_is_its_parts_applied_one_by_one() -> None:
     assert compared["torque_rows_active"] >= 10
 
 
-def test_an_added_task_takes_the_unfused_path(robot) -> None:
-    """A task added with add_task is assembled in Python between the assembly and the solve:
-    the active-set controller then steps through the parts, as proxsuite's does."""
-    from qpwipe.control.tasks import PostureTask
-
-    q = robot.q_home + 0.05
-    states = [RobotState.from_values(q + 0.01 * i, np.full(7, 0.05 * i)) for i in range(4)]
-    torques = []
-    for name in ("proxsuite", "active_set"):
-        ctrl = Controller(robot, ControllerConfig(solver=SolverSettings(name=name)))
-        extra = PostureTask(robot.q_home + 0.2, name="second_posture", weight=0.5, kp_posture=10.0,
-                            kd_posture=1.0)
-        ctrl.add_task(extra)
-        pose = robot.tool_pose(q)
-        ctrl.tracking.set_reference(pose.translation + 0.003, rotation=pose.rotation)
-        torques.append(np.array([ctrl.step(state).copy() for state in states]))
-        assert ctrl.diagnostics.build_time_us > 0.0  # the assembly ran apart from the solve
-    np.testing.assert_allclose(torques[1], torques[0], atol=TORQUE_TOLERANCE_NM)
-
-
 def test_a_failed_fused_step_returns_the_safe_rate_limited_torque(robot) -> None:
     """A solve that fails inside the fused step (its iteration limit set to 0 in the
     workspace, so the first violated constraint ends it) takes the controller's failure
@@ -271,6 +251,7 @@ def test_the_fused_step_is_cached_with_what_it_calls() -> None:
     digest = _jit.dependency_digest(module.fused_step.py_func)
     assert digest_without("active_set") != digest
     assert digest_without("assembly") != digest
+    assert digest_without("call_law") != digest  # an intrinsic's code is in the key too
 
 
 def test_recorded_qps_round_trip_and_refuse_a_file_without_torques(tmp_path) -> None:

@@ -11,6 +11,11 @@ buffer offsets) it reads from module globals, so a change to any of them compile
 
 Functions it cannot see through: a compiled function reached through a container (a list or
 a dict) rather than a module global or a module attribute. The laws only call module globals.
+An intrinsic's code (its typing and code generation) is part of the digest too.
+
+:func:`call_law` calls a compiled law by its address (:func:`law_address`), so that one
+compiled function can run laws it does not know when it is compiled, the laws of tasks and
+limits added to a controller, and still be cached: the address is data, read at run time.
 """
 
 from __future__ import annotations
@@ -20,10 +25,14 @@ import types as pytypes
 from collections.abc import Callable
 from typing import Any
 
-from numba import njit
-from numba.core import typeinfer
+from numba import njit, types
+from numba.core import cgutils, typeinfer
 from numba.core.caching import FunctionCache
 from numba.core.dispatcher import Dispatcher
+from numba.core.extending import _Intrinsic as Intrinsic
+from numba.extending import intrinsic
+
+from qpwipe._compiled import F1, F2, R1, F, void
 
 _CONSTANTS = (int, float, bool, str, bytes, tuple, type(None))
 _OPTIONS = {"nogil": True, "inline": "always"}  # what decorate() passes to njit
@@ -64,6 +73,8 @@ def _hash_function(func: Callable[..., Any], digest: Any, seen: set[int]) -> Non
         digest.update(name.encode())
         if isinstance(value, Dispatcher):
             _hash_function(value.py_func, digest, seen)
+        elif isinstance(value, Intrinsic):
+            _hash_code(value._defn.__code__, digest)
         elif isinstance(value, pytypes.ModuleType):
             for attribute in sorted(names):
                 member = getattr(value, attribute, None)
@@ -102,3 +113,67 @@ def compiled(signature: Any) -> Callable[[Callable[..., Any]], Any]:
         return dispatcher
 
     return decorate
+
+
+LAW_SIGNATURE = void(F1, R1, R1, R1, R1, F, F2, F1, F1)
+"""The signature of a task's or a limit's law, ``rows(buffer, terms, q, dq, f_ext, dt, A, b,
+w)`` (:data:`qpwipe.control.tasks.task.ROWS_SIGNATURE`): what :func:`call_law` calls."""
+_LAW_ARGS = tuple(LAW_SIGNATURE.args)
+
+
+def law_address(law: Any) -> int:
+    """The address of ``law``'s machine code for :data:`LAW_SIGNATURE` (numba's own calling
+    convention), for :func:`call_law`; valid while ``law`` is alive.
+
+    Raises:
+        TypeError: ``law`` is not a numba function compiled for :data:`LAW_SIGNATURE`.
+    """
+    overloads = getattr(law, "overloads", {})
+    if _LAW_ARGS not in overloads:
+        raise TypeError(f"{law!r} is not compiled for {LAW_SIGNATURE}")
+    result = overloads[_LAW_ARGS]
+    return int(result.library.get_pointer_to_function(result.fndesc.llvm_func_name))
+
+
+def _same_array(given: Any, declared: Any) -> bool:
+    """An argument of ``given`` type can be passed where the law declares ``declared``: the
+    same scalar, or an array of the same dtype, dimensions and layout (a writable array
+    where the law reads only has the same machine representation)."""
+    if isinstance(declared, types.Array):
+        return (isinstance(given, types.Array) and given.dtype == declared.dtype
+                and given.ndim == declared.ndim and given.layout == declared.layout)
+    return bool(given == declared)
+
+
+@intrinsic
+def _call_law(typingctx, address, buffer, terms, q, dq, f_ext, dt, A, b, w):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Call the law at ``address`` (an int64 from :func:`law_address`) with the rest; an
+    exception the law raises propagates to the caller."""
+    given = (buffer, terms, q, dq, f_ext, dt, A, b, w)
+    if not isinstance(address, types.Integer) or not all(
+        _same_array(g, d) for g, d in zip(given, _LAW_ARGS, strict=True)
+    ):
+        return None
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        call_conv = context.call_conv
+        law_type = call_conv.get_function_type(types.none, _LAW_ARGS)
+        law = builder.inttoptr(args[0], law_type.as_pointer())
+        returned = call_conv.get_return_type(types.none).pointee
+        return_slot = cgutils.alloca_once(builder, returned)
+        builder.store(cgutils.get_null_value(returned), return_slot)
+        excinfo_type = law_type.args[1].pointee
+        excinfo = cgutils.alloca_once(builder, excinfo_type, name="excinfo")
+        packed = call_conv._get_arg_packer(_LAW_ARGS).as_arguments(builder, list(args[1:]))
+        code = builder.call(law, [return_slot, excinfo, *packed])
+        status = call_conv._get_return_status(builder, code, builder.load(excinfo))
+        with cgutils.if_unlikely(builder, status.is_error):
+            call_conv.return_status_propagate(builder, status)
+        return context.get_dummy_value()
+
+    return types.void(address, *given), codegen
+
+
+call_law: Any = _call_law
+""":func:`_call_law` as the type checker may call it, in compiled code only:
+``call_law(address, buffer, terms, q, dq, f_ext, dt, A, b, w)``."""

@@ -1,10 +1,12 @@
 """Tasks and limits added to a controller: how each is checked when added, and how their rows
 join the cycle's QP after the compiled assembly of the built-in parts.
 
-A part with a compiled law (``rows_function``, :data:`~qpwipe.control.tasks.task.ROWS_SIGNATURE`)
-is called directly, so it costs a compiled call (``benchmarks/step_latency.py`` measures what a
-one-row task adds to the step); one without runs its Python method
-(:meth:`~qpwipe.control.tasks.task.Task.compute_qp_objective`,
+With the active-set solver and every added part's law compiled (``rows_function``,
+:data:`~qpwipe.control.tasks.task.ROWS_SIGNATURE`), the laws run inside the fused step
+(:mod:`qpwipe.control.qp.fused_step`), at the built-ins' speed (``benchmarks/step_latency.py``
+prints what a one-row task adds to the step). Otherwise :func:`assemble_added` runs them
+between the assembly and the solve: a compiled law through its own call, a Python part
+through its method (:meth:`~qpwipe.control.tasks.task.Task.compute_qp_objective`,
 :meth:`~qpwipe.control.limits.limit.Limit.compute_qp_inequalities`).
 """
 

@@ -8,14 +8,15 @@ acceleration bounds, the bounds of ``f_n``, the friction feedforward, the torque
 ``C x + d`` and the torque bounds. :func:`finish` calls the post-solve torque and computes the
 built-in tasks' residuals. Each of those laws is defined once, next to its class; the classes'
 Python methods call the same functions. Tasks and limits added to a controller run after
-:func:`assemble`, each its own compiled call (:func:`add_objective` adds a task's rows) or its
-Python method.
+:func:`assemble` (:func:`add_objective` adds a task's rows): inside the fused step when their
+laws are compiled (:mod:`qpwipe.control.qp.fused_step`), else through
+:func:`qpwipe.control.added.assemble_added`.
 
 The controller's built-in parts live in one buffer laid out by :data:`PARTS` (each part's own
 layout is declared in its module), so that a call takes them in one argument: every array
-argument costs numba's dispatcher about 0.1 µs. Composing all the laws in one compiled
-function keeps the step to a few calls around the solver; fusing the state check, the solve
-and :func:`finish` into the same call is the next step, and needs no change to the laws.
+argument costs numba's dispatcher about 0.1 µs. With the active-set solver, the assembly, the
+solve and :func:`finish` run in one compiled call (:mod:`qpwipe.control.qp.fused_step`); with
+another solver, :func:`assemble` and :func:`finish` are the two compiled calls around it.
 """
 
 from __future__ import annotations

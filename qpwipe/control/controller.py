@@ -201,8 +201,8 @@ class Controller:
 
     def add_task(self, task: Task) -> None:
         """Add a task of your own (a :class:`~qpwipe.control.tasks.Task`), assembled after the
-        built-in ones every cycle: through its compiled law when it has one (the built-ins'
-        speed), else through its Python ``compute_qp_objective``.
+        built-in ones every cycle: through its compiled law when it has one (inside the fused
+        step: the built-ins' speed), else through its Python ``compute_qp_objective``.
 
         Raises:
             QpwipeValueError: not a Task, its name is taken, or its ``rows_function`` is not
@@ -211,6 +211,7 @@ class Controller:
         rows = checked_part(task, Task, self.tasks)
         self.tasks[task.name] = task
         self._extra_tasks.append((task, rows))
+        self._fuse()
 
     def remove_task(self, name: str) -> Task:
         """Remove the task added under ``name`` and return it (a built-in task stays: set its
@@ -222,6 +223,7 @@ class Controller:
             )
         del self.tasks[name]
         self._extra_tasks = [(t, rows) for t, rows in self._extra_tasks if t is not task]
+        self._fuse()
         return task
 
     def add_limit(self, limit: Limit) -> None:
@@ -259,15 +261,8 @@ class Controller:
         desired_force_n: float,
         axis_weights: NDArray[np.float64] | None = None,
     ) -> None:
-        """Hand the board normal to the force task (``contact_switch(...).enter(force)``).
-
-        Args:
-            board_rotation: Board frame in the base frame (columns: in-plane x, in-plane y,
-                normal pointing out of the board).
-            desired_force_n: Pressing force [N].
-            axis_weights: Tracking axis weights [x, y, z, rx, ry, rz] (board-frame linear
-                axes); by default the normal axis z is released, the rest tracked.
-        """
+        """Hand the board normal to the force task and press with ``desired_force_n`` [N]:
+        ``contact_switch(board_rotation, axis_weights).enter(desired_force_n)``."""
         self.contact_switch(board_rotation, axis_weights).enter(desired_force_n)
 
     def leave_contact(self, board_rotation: NDArray[np.float64] | None = None) -> None:
@@ -411,9 +406,8 @@ class Controller:
         t1 = time.perf_counter_ns()
         problem = self.problem
         fused = self._fused
-        if (fused is not None and fused.solver is self.solver and fused.problem is problem
-                and not (self._extra_tasks or self._limit_rows)):
-            result = fused.step(state)  # assemble, solve and, when solved, finish
+        if fused is not None and fused.solver is self.solver and fused.problem is problem:
+            result = fused.step(state)  # assemble (added laws too), solve and finish
             t2 = t1
         else:
             fused = None
@@ -493,7 +487,12 @@ class Controller:
                      P.u[row:row + limit.rows])
             self._limit_rows.append((limit, type(limit).rows_function, views))
             row += limit.rows
-        # the active-set solver runs fused with the assembly and the torque (one compiled call)
-        self._fused = (FusedStep(self, self.solver) if isinstance(self.solver, ActiveSetSolver)
-                       else None)
+        self._fuse()
 
+    def _fuse(self) -> None:
+        """One compiled call for the assembly, the added parts' laws, the active-set solve and
+        the torque; a Python part, or another solver, steps through the parts."""
+        laws = [law for _, law in self._extra_tasks] + [law for _, law, _ in self._limit_rows]
+        solver = self.solver
+        self._fused = (FusedStep(self, solver)
+                       if isinstance(solver, ActiveSetSolver) and None not in laws else None)

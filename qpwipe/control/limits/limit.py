@@ -20,14 +20,15 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from qpwipe._compiled import F1, F2, R1, F, Layout, void
+from qpwipe._compiled import Layout
+from qpwipe.control._jit import LAW_SIGNATURE
 from qpwipe.control.parameters import Parameters
 from qpwipe.control.tasks.task import N_VARIABLES
 from qpwipe.errors import QpwipeValueError
 from qpwipe.robot.dynamics import DynamicsTerms
 from qpwipe.robot.state import RobotState
 
-LIMIT_ROWS_SIGNATURE = void(F1, R1, R1, R1, R1, F, F2, F1, F1)
+LIMIT_ROWS_SIGNATURE = LAW_SIGNATURE
 """A limit law's signature: ``rows(buffer, terms, q, dq, f_ext, dt, C, l, u) -> None``."""
 
 

@@ -8,12 +8,18 @@ The call does what :meth:`~qpwipe.control.controller.Controller.step` does betwe
 :func:`qpwipe.control.qp.active_set.solve_packed` (the solve, warm-started) and, when it
 solved, :func:`qpwipe.control.assembly.finish` (the torque, the command, the residuals and the
 active-bound flags), each unchanged, so the fused step gives the controller the same QP,
-solution and torque as the three calls one after another. A controller with added tasks or
-limits steps through the three calls instead (their rows are assembled in between).
+solution and torque as the three calls one after another. The compiled laws of the tasks and
+limits added to the controller run in the same call, between the assembly and the solve, in
+the order of :func:`qpwipe.control.added.assemble_added` (tasks, then limits), called by
+address (:func:`qpwipe.control._jit.call_law`): a task of your own with a compiled law costs
+one indirect call, not the dispatcher's argument handling. A controller with an added part
+that has no compiled law (a Python task or limit) steps through the three calls instead, its
+rows assembled in between.
 
 It takes four arguments: the state's ``q``, ``dq``, ``f_ext`` and one int64 table of the
 addresses of every other array it reads and writes (Pinocchio's addresses, the controller's
-buffers, the solver's workspace), written once by :class:`FusedStep`. numba's dispatcher
+buffers, the solver's workspace, each added part's law, buffer and rows), written once by
+:class:`FusedStep`. numba's dispatcher
 spends about 0.1 µs on each array argument, more when the array objects are out of the cache
 after a millisecond of other work. The arrays' memory never moves (the controller writes its
 buffers in place; a controller that resizes its QP builds a new :class:`FusedStep`), and
@@ -35,8 +41,8 @@ from numpy.typing import NDArray
 
 from qpwipe._compiled import IR1, R1, I
 from qpwipe.control import assembly
-from qpwipe.control._jit import compiled
-from qpwipe.control.assembly import NX, PARTS
+from qpwipe.control._jit import call_law, compiled, law_address
+from qpwipe.control.assembly import CORE, NX, PARTS
 from qpwipe.control.qp import active_set
 from qpwipe.control.qp.active_set_solver import STATUS, ActiveSetSolver
 from qpwipe.control.solver import SolveResult
@@ -45,6 +51,7 @@ from qpwipe.errors import QpwipeValueError
 from qpwipe.robot.dynamics import TERMS, N
 
 if TYPE_CHECKING:
+    from qpwipe.control.added import AddedLimit, AddedTask
     from qpwipe.control.solver import QPProblem
     from qpwipe.robot.dynamics import DynamicsTerms
     from qpwipe.robot.state import RobotState
@@ -65,12 +72,23 @@ class FusedOwner(Protocol):
     def _command_buffer(self) -> NDArray[np.float64]: ...
     @property
     def _active(self) -> NDArray[np.bool_]: ...
+    @property
+    def _extra_tasks(self) -> list[AddedTask]: ...
+    @property
+    def _limit_rows(self) -> list[AddedLimit]: ...
 
-# The address table's slots.
+# The address table's slots, then PART_SLOTS for each added part.
 (PINOCCHIO_SLOT, TERMS_SLOT, PARTS_SLOT, PROBLEM_SLOT, PROBLEM_SIZE_SLOT, X_SLOT,
- WORKSPACE_SLOT, WORKSPACE_SIZE_SLOT, COMMAND_SLOT, ACTIVE_SLOT) = range(10)
-TABLE_SIZE = 10
+ WORKSPACE_SLOT, WORKSPACE_SIZE_SLOT, COMMAND_SLOT, ACTIVE_SLOT, ADDED_SLOT) = range(11)
+TABLE_SIZE = 11
+# An added part's slots: task or limit, its law's address, its buffer and size, its rows'
+# count and the addresses of its A, b, w (a task's own) or C, l, u (a limit's rows of the QP).
+(PART_KIND, PART_LAW, PART_BUFFER, PART_BUFFER_SIZE, PART_ROWS, PART_A, PART_B,
+ PART_W) = range(8)
+PART_SLOTS = 8
+TASK_PART, LIMIT_PART = 0, 1
 _TERMS_SIZE, _PARTS_SIZE, _COMMAND_SIZE = TERMS.size, PARTS.size, COMMAND.size
+_DT = PARTS.offsets["core"] + CORE.offsets["dt"]
 
 
 @intrinsic
@@ -97,7 +115,9 @@ def fused_step(q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
     """``assemble``, ``solve_packed`` and, when solved, ``finish`` on the arrays at
     ``table``'s addresses (see :class:`FusedStep`); returns the solve's status
     (:data:`qpwipe.control.qp.active_set.SOLVED`, ...)."""
-    if q.shape[0] != N or dq.shape[0] != N or f_ext.shape[0] != 6 or table.shape[0] != TABLE_SIZE:
+    if (q.shape[0] != N or dq.shape[0] != N or f_ext.shape[0] != 6
+            or table.shape[0] < TABLE_SIZE
+            or table.shape[0] != TABLE_SIZE + PART_SLOTS * table[ADDED_SLOT]):
         raise ValueError("fused_step needs q, dq (7,), f_ext (6,) and the address table")
     f8 = np.float64
     pinocchio = carray(_address(table[PINOCCHIO_SLOT]), (8,), np.int64)
@@ -109,6 +129,17 @@ def fused_step(q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
     command = carray(_address(table[COMMAND_SLOT]), (_COMMAND_SIZE,), f8)
     active = carray(_address(table[ACTIVE_SLOT]), (4, N), np.bool_)
     assembly.assemble(q, dq, f_ext, pinocchio, terms, parts, problem)
+    dt = parts[_DT]
+    for k in range(table[ADDED_SLOT]):
+        part = table[TABLE_SIZE + k * PART_SLOTS:TABLE_SIZE + (k + 1) * PART_SLOTS]
+        rows = part[PART_ROWS]
+        buffer = carray(_address(part[PART_BUFFER]), (part[PART_BUFFER_SIZE],), f8)
+        A = carray(_address(part[PART_A]), (rows, NX), f8)
+        b = carray(_address(part[PART_B]), (rows,), f8)
+        w = carray(_address(part[PART_W]), (rows,), f8)
+        call_law(part[PART_LAW], buffer, terms, q, dq, f_ext, dt, A, b, w)
+        if part[PART_KIND] == TASK_PART:
+            assembly.add_objective(problem, A, b, w)
     status = active_set.solve_packed(problem, x, workspace)
     if status == active_set.SOLVED:
         assembly.finish(x, parts, problem, terms, command, active)
@@ -131,12 +162,14 @@ class FusedStep:
     """The address table of one controller, its QP and its active-set solver, and the call.
 
     Built by the controller when its solver is an
-    :class:`~qpwipe.control.qp.active_set_solver.ActiveSetSolver` (again when it resizes its
-    QP); holds a reference to every array of the table, so their memory outlives it.
+    :class:`~qpwipe.control.qp.active_set_solver.ActiveSetSolver` and every added part has a
+    compiled law (again when it resizes its QP or adds or removes a part); holds a reference
+    to every array and law of the table, so their memory outlives it.
 
     Raises:
         QpwipeValueError: an array is not of the dtype, shape and order the compiled step
-            reads, or the solver is not of the controller's QP's size.
+            reads, an added part has no compiled law, or the solver is not of the
+            controller's QP's size.
     """
 
     __slots__ = ("_arrays", "problem", "solver", "table")
@@ -167,14 +200,38 @@ class FusedStep:
             table[slot] = _check_buffer(name, array, dtype, shape)
         table[PROBLEM_SIZE_SLOT] = problem.buffer.shape[0]
         table[WORKSPACE_SIZE_SLOT] = solver.workspace.shape[0]
+        added: list[tuple[int, Any, Any, tuple[NDArray[np.float64], ...]]] = [
+            (TASK_PART, task, law, (task.A, task.b, task.w))
+            for task, law in controller._extra_tasks]
+        added += [(LIMIT_PART, limit, law, views) for limit, law, views in controller._limit_rows]
+        table[ADDED_SLOT] = len(added)
+        kept: list[Any] = [entry[2] for entry in owned]
+        for kind, part, law, (A, b, w) in added:
+            if law is None:
+                raise QpwipeValueError(
+                    f"FusedStep: {part.name!r} has no compiled law; a controller with a "
+                    "Python part steps without the fused call"
+                )
+            rows = A.shape[0]
+            slots = np.zeros(PART_SLOTS, dtype=np.int64)
+            slots[PART_KIND], slots[PART_LAW], slots[PART_ROWS] = kind, law_address(law), rows
+            slots[PART_BUFFER] = _check_buffer(f"{part.name}.buffer", part.buffer, np.float64,
+                                               part.buffer.shape)
+            slots[PART_BUFFER_SIZE] = part.buffer.shape[0]
+            for slot, what, array, shape in ((PART_A, "A", A, (rows, NX)),
+                                             (PART_B, "b", b, (rows,)),
+                                             (PART_W, "w", w, (rows,))):
+                slots[slot] = _check_buffer(f"{part.name}.{what}", array, np.float64, shape)
+            table = np.concatenate((table, slots))
+            kept += [law, part.buffer, A, b, w]
         table.setflags(write=False)
         self.table = table
-        """The addresses :func:`fused_step` reads its arrays at (read-only)."""
+        """The addresses :func:`fused_step` reads its arrays and added laws at (read-only)."""
         self.solver = solver
         """The solver whose workspace and solution the table holds."""
         self.problem = problem
         """The QP whose buffer the table holds."""
-        self._arrays = tuple(entry[2] for entry in owned)
+        self._arrays = tuple(kept)
 
     def step(self, state: RobotState) -> SolveResult:
         """Assemble, solve and (when solved) finish this cycle after ``computeAllTerms`` at

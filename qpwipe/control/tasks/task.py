@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 
 from qpwipe._compiled import F1, F2, R1, R2, F, Layout, void
 from qpwipe._validation import nonnegative_float
-from qpwipe.control._jit import compiled
+from qpwipe.control._jit import LAW_SIGNATURE, compiled
 from qpwipe.control.parameters import Parameters, Scalar
 from qpwipe.errors import QpwipeValueError
 from qpwipe.robot.dynamics import DynamicsTerms
@@ -63,8 +63,9 @@ N_VARIABLES = N_DDQ + 1
 FORCE_INDEX = N_DDQ
 """Index of the normal contact force f_n [N] in the QP variable."""
 
-ROWS_SIGNATURE = void(F1, R1, R1, R1, R1, F, F2, F1, F1)
-"""A task law's signature: ``rows(buffer, terms, q, dq, f_ext, dt, A, b, w) -> None``."""
+ROWS_SIGNATURE = LAW_SIGNATURE
+"""A task law's signature: ``rows(buffer, terms, q, dq, f_ext, dt, A, b, w) -> None``
+(:data:`qpwipe.control._jit.LAW_SIGNATURE`, a limit's too)."""
 
 TASK_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (("weight", ()),)
 """The fields every task's layout starts with: its weight, slot 0."""
