@@ -161,6 +161,7 @@ def test_a_signal_between_runs_ends_the_benchmark_too(tmp_path: Path, capsys, mo
     recorded, not raised: the next run does not start and what ran is written."""
     _signal_on_call(monkeypatch, bench_runs, "numpy_call_ns", 2, signal.SIGTERM)
     out = tmp_path / "loop.json"
+    handlers = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
     status = main(["--seconds", "1", "--configs", "host", "host-spin", "--json", str(out)])
     assert status == 128 + signal.SIGTERM
     results = json.loads(out.read_text())
@@ -168,8 +169,8 @@ def test_a_signal_between_runs_ends_the_benchmark_too(tmp_path: Path, capsys, mo
     host = results["runs"]["host"]
     assert host["stop_reason"] == "duration" and host["cycles"] == 1000
     assert "host-spin" not in results["runs"] and host["interrupted"]
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are restored
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # the handlers are restored (SIGINT's is SIG_IGN under a shell's background job)
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == handlers
 
 
 @pytest.mark.slow

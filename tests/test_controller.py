@@ -206,14 +206,29 @@ def test_force_task_reaches_the_asked_force_on_a_spring_wall(robot) -> None:
         ("f_ext", lambda s: s.f_ext.__setitem__(5, np.nan), "finite"),
         ("dq", lambda s: setattr(s, "dq", np.zeros(6)), r"shape \(7,\)"),
         ("q", lambda s: s.q.__setitem__(3, 0.5), "joint 4"),
+        ("t", lambda s: setattr(s, "t", float("nan")), "finite number"),
+        ("t", lambda s: setattr(s, "t", None), "finite number"),
+        ("q", lambda s: setattr(s, "q", s.q.astype(np.float32)), "float64"),
+        ("dq", lambda s: setattr(s, "dq", np.zeros(14)[::2]), "contiguous"),
+        ("f_ext", lambda s: setattr(s, "f_ext", np.zeros(5)), r"shape \(6,\)"),
     ],
 )
-def test_bad_states_raise_naming_the_field_and_change_nothing(robot, field, mutate, message):
-    ctrl = Controller(robot)
+@pytest.mark.parametrize("solver", ["active_set", "proxsuite"])
+def test_bad_states_raise_naming_the_field_and_change_nothing(robot, field, mutate, message,
+                                                              solver):
+    """The active-set controller checks the state inside its fused call, proxsuite's before
+    Pinocchio: either way the error names the field and no buffer of the controller moves."""
+    ctrl = Controller(robot, ControllerConfig(solver=SolverSettings(name=solver)))
+    assert (ctrl._fused is not None) == (solver == "active_set")
     good = RobotState.from_values(robot.q_home)
     ctrl.tracking.set_reference(robot.tool_pose(robot.q_home).translation)
     ctrl.step(good)
-    before = (ctrl.command.tau_total.copy(), ctrl.tau_d_prev.copy(), ctrl.diagnostics.cycle)
+    buffers = {"parts": ctrl.parts_buffer, "problem": ctrl.problem.buffer,
+               "command": ctrl._command_buffer, "x": ctrl.solver.result.x}
+    if solver == "active_set":
+        buffers["workspace"] = ctrl.solver.workspace  # type: ignore[attr-defined]
+    before = {name: buffer.copy() for name, buffer in buffers.items()}
+    cycle = ctrl.diagnostics.cycle
     bad = good.copy()
     mutate(bad)
     with pytest.raises(InvalidStateError, match=message) as info:
@@ -221,9 +236,11 @@ def test_bad_states_raise_naming_the_field_and_change_nothing(robot, field, muta
     assert info.value.field == field
     assert f"RobotState.{field}" in str(info.value)
     assert isinstance(info.value, ValueError)
-    np.testing.assert_array_equal(ctrl.command.tau_total, before[0])
-    np.testing.assert_array_equal(ctrl.tau_d_prev, before[1])
-    assert ctrl.diagnostics.cycle == before[2]
+    for name, buffer in buffers.items():
+        np.testing.assert_array_equal(buffer, before[name], name)
+    assert ctrl.diagnostics.cycle == cycle
+    ctrl.step(good)  # and it steps on
+    assert ctrl.diagnostics.status is SolveStatus.SOLVED
 
 
 def test_failed_solve_returns_the_safe_rate_limited_torque(robot, monkeypatch) -> None:

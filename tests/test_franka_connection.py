@@ -112,8 +112,11 @@ def test_the_stubs_handshake_passes_and_frees_the_stub_for_the_client() -> None:
 def _start_wipe(tmp_path: Path, *args: str, config: str = "") -> subprocess.Popen[str]:
     scenario = tmp_path / "scenario.toml"
     scenario.write_text(config)
+    # Ctrl-C as at a terminal: a child of a shell's background job inherits SIGINT ignored
+    child = ("import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+             "from qpwipe.cli import main; raise SystemExit(main())")
     return subprocess.Popen(
-        [sys.executable, "-c", "from qpwipe.cli import main; raise SystemExit(main())", "wipe",
+        [sys.executable, "-c", child, "wipe",
          "--config", str(scenario), "--out", str(tmp_path / "out"), "--no-figures", *args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )

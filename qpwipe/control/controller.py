@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable
+from typing import NoReturn
 
 import numpy as np
 import pinocchio as pin
@@ -324,19 +325,12 @@ class Controller:
     ) -> None:
         """Pay the first-call costs before the first cycle, leaving the controller as it was.
 
-        The first :meth:`step` of a process costs 1-2 ms instead of tens of µs: Pinocchio's,
-        numba's and proxsuite's first calls (proxsuite's ``init`` allocates and factorises),
-        cold caches. A control loop calls this once before its first tick
-        (:attr:`qpwipe.realtime.loop.LoopConfig.warm_up_steps`), so that cost is not a missed
-        cycle.
-
-        Runs ``steps`` steps on ``state`` tracking ``reference`` (each from the controller's
-        state on entry: the same QP every time) and one :meth:`hold` (a stop's first command),
-        then restores every part's buffer (gains, references, integrators, the rate limiter's
-        memory, the wrench filter), the command and the diagnostics; the buffers of added tasks
-        and limits too. The solver stays initialised and warm-starts the first real step from
-        the warm-up's solution: when ``reference`` is the first cycle's, that is the first QP's
-        own solution, found again in one iteration.
+        A process's first :meth:`step` costs 1-2 ms, not tens of µs (first calls, proxsuite's
+        ``init``, cold caches); a loop calls this before its first tick
+        (:attr:`qpwipe.realtime.loop.LoopConfig.warm_up_steps`). Runs ``steps`` steps on
+        ``state`` tracking ``reference`` (the same QP each time) and one :meth:`hold`, then
+        restores every buffer (parts, added parts, command) and the diagnostics. The solver
+        stays warm: with the first cycle's ``reference``, the first QP solves in one iteration.
 
         Args:
             state: A state like the first cycle's (e.g. ``Backend.peek()``).
@@ -400,17 +394,21 @@ class Controller:
                 limit by more than ``state_limit_tolerance_rad``; the controller is unchanged.
         """
         t0 = time.perf_counter_ns()
-        self._state_checker.check(state)
-        terms = self.terms
-        pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
-        t1 = time.perf_counter_ns()
-        problem = self.problem
-        fused = self._fused
+        terms, problem, fused = self.terms, self.problem, self._fused
         if fused is not None and fused.solver is self.solver and fused.problem is problem:
-            result = fused.step(state)  # assemble (added laws too), solve and finish
-            t2 = t1
+            try:  # the fused call checks the state before it writes anything
+                pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
+                t1 = t2 = time.perf_counter_ns()
+                checked = fused.step(state)  # check, assemble (added laws), solve, finish
+            except Exception:
+                self._state_checker.check(state)  # a state's fault named, else the error again
+                raise
+            result = checked if checked is not None else self._refuse(state)
         else:
             fused = None
+            self._state_checker.check(state)
+            pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
+            t1 = time.perf_counter_ns()
             assemble(state.q, state.dq, state.f_ext, terms.pinocchio_addresses, terms.buffer,
                      self.parts_buffer, problem.buffer)
             if self._extra_tasks or self._limit_rows:
@@ -459,6 +457,10 @@ class Controller:
         x = self.solver.result.x
         return {task.name: float(rows_residual(task.A, task.b, task.w, x)) if solved else math.nan
                 for task, _ in self._extra_tasks}
+
+    def _refuse(self, state: RobotState) -> NoReturn:
+        self._state_checker.check(state)  # raises InvalidStateError naming the field
+        raise RuntimeError("the fused step refused a state the state check accepts")
 
     def _safe_torque(self, state: RobotState) -> None:
         self.safe_stop.torque(self.terms.buffer, state.dq, self.torque_bounds.buffer,

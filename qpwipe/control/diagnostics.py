@@ -26,8 +26,10 @@ class StepDiagnostics:
         status: The QP's :class:`~qpwipe.control.solver.SolveStatus`.
         iterations: Solver iterations.
         solve_time_us, build_time_us, dynamics_time_us, step_time_us: timings [µs]:
-            dynamics is the state check and Pinocchio's ``computeAllTerms``, build the tool
-            terms and the QP assembly, solve the solver's call, step the whole step.
+            dynamics is Pinocchio's ``computeAllTerms`` (and the state check, but for the
+            active-set solver's fused call), build the tool terms and the QP assembly (0 in
+            the fused call), solve the solver's call (the fused call: the state check, the
+            assembly, the solve and the torque), step the whole step.
         safe_fallback: True when the safe hold torque was returned instead of the QP's.
         failures: Total number of failed solves.
         tracking_error: Tool position error p_ref - p [m] and orientation error [rad], base,

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import NDArray
 
 from qpwipe._compiled import R1, F, I, compiled
 from qpwipe._validation import nonnegative_float
@@ -81,6 +82,18 @@ class StateChecker:
         self.tolerance_rad = nonnegative_float("tolerance_rad", tolerance_rad)
         self._q_lo = limits.q_min - tolerance_rad
         self._q_hi = limits.q_max + tolerance_rad
+        self._q_lo.setflags(write=False)
+        self._q_hi.setflags(write=False)
+
+    @property
+    def q_low(self) -> NDArray[np.float64]:
+        """The lowest joint positions accepted, ``q_min - tolerance_rad`` [rad] (read-only)."""
+        return self._q_lo
+
+    @property
+    def q_high(self) -> NDArray[np.float64]:
+        """The highest joint positions accepted, ``q_max + tolerance_rad`` [rad] (read-only)."""
+        return self._q_hi
 
     def check(self, state: RobotState) -> None:
         """Raise :class:`InvalidStateError` naming the field if ``state`` is unusable."""

@@ -39,7 +39,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
-from qpwipe._compiled import IR1, R1, I
+from qpwipe._compiled import IR1, R1, F, I
 from qpwipe.control import assembly
 from qpwipe.control._jit import call_law, compiled, law_address
 from qpwipe.control.assembly import CORE, NX, PARTS
@@ -49,12 +49,14 @@ from qpwipe.control.solver import SolveResult
 from qpwipe.control.torque_map import COMMAND
 from qpwipe.errors import QpwipeValueError
 from qpwipe.robot.dynamics import TERMS, N
+from qpwipe.robot.state_check import STATE_OK, check_state
 
 if TYPE_CHECKING:
     from qpwipe.control.added import AddedLimit, AddedTask
     from qpwipe.control.solver import QPProblem
     from qpwipe.robot.dynamics import DynamicsTerms
     from qpwipe.robot.state import RobotState
+    from qpwipe.robot.state_check import StateChecker
 
 
 class FusedOwner(Protocol):
@@ -76,11 +78,17 @@ class FusedOwner(Protocol):
     def _extra_tasks(self) -> list[AddedTask]: ...
     @property
     def _limit_rows(self) -> list[AddedLimit]: ...
+    @property
+    def _state_checker(self) -> StateChecker: ...
 
 # The address table's slots, then PART_SLOTS for each added part.
 (PINOCCHIO_SLOT, TERMS_SLOT, PARTS_SLOT, PROBLEM_SLOT, PROBLEM_SIZE_SLOT, X_SLOT,
- WORKSPACE_SLOT, WORKSPACE_SIZE_SLOT, COMMAND_SLOT, ACTIVE_SLOT, ADDED_SLOT) = range(11)
-TABLE_SIZE = 11
+ WORKSPACE_SLOT, WORKSPACE_SIZE_SLOT, COMMAND_SLOT, ACTIVE_SLOT, Q_LOW_SLOT, Q_HIGH_SLOT,
+ ADDED_SLOT) = range(13)
+TABLE_SIZE = 13
+STATE_REJECTED = -1
+"""What :func:`fused_step` returns for a state the controller's state check refuses (NaN/inf,
+a joint beyond its limit): nothing of the controller's is written then."""
 # An added part's slots: task or limit, its law's address, its buffer and size, its rows'
 # count and the addresses of its A, b, w (a task's own) or C, l, u (a limit's rows of the QP).
 (PART_KIND, PART_LAW, PART_BUFFER, PART_BUFFER_SIZE, PART_ROWS, PART_A, PART_B,
@@ -109,11 +117,13 @@ _address: Any = _pointer
 itself)."""
 
 
-@compiled(I(R1, R1, R1, IR1))
-def fused_step(q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
+@compiled(I(R1, R1, R1, F, IR1))
+def fused_step(q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray, t: float,
                table: np.ndarray) -> int:  # pragma: no cover - compiled
-    """``assemble``, ``solve_packed`` and, when solved, ``finish`` on the arrays at
-    ``table``'s addresses (see :class:`FusedStep`); returns the solve's status
+    """The state check (:func:`qpwipe.robot.state_check.check_state` of ``q``, ``dq``,
+    ``f_ext`` and the time ``t`` [s]), then ``assemble``, the added laws, ``solve_packed``
+    and, when solved, ``finish`` on the arrays at ``table``'s addresses (see
+    :class:`FusedStep`); returns :data:`STATE_REJECTED` or the solve's status
     (:data:`qpwipe.control.qp.active_set.SOLVED`, ...)."""
     if (q.shape[0] != N or dq.shape[0] != N or f_ext.shape[0] != 6
             or table.shape[0] < TABLE_SIZE
@@ -128,6 +138,10 @@ def fused_step(q: np.ndarray, dq: np.ndarray, f_ext: np.ndarray,
     workspace = carray(_address(table[WORKSPACE_SLOT]), (table[WORKSPACE_SIZE_SLOT],), f8)
     command = carray(_address(table[COMMAND_SLOT]), (_COMMAND_SIZE,), f8)
     active = carray(_address(table[ACTIVE_SLOT]), (4, N), np.bool_)
+    q_low = carray(_address(table[Q_LOW_SLOT]), (N,), f8)
+    q_high = carray(_address(table[Q_HIGH_SLOT]), (N,), f8)
+    if check_state(q, dq, f_ext, q_low, q_high, t) != STATE_OK:
+        return STATE_REJECTED
     assembly.assemble(q, dq, f_ext, pinocchio, terms, parts, problem)
     dt = parts[_DT]
     for k in range(table[ADDED_SLOT]):
@@ -195,6 +209,10 @@ class FusedStep:
             (COMMAND_SLOT, "command", controller._command_buffer, np.float64,
              (_COMMAND_SIZE,)),
             (ACTIVE_SLOT, "active", controller._active, np.bool_, (4, N)),
+            (Q_LOW_SLOT, "state check's q_low", controller._state_checker.q_low, np.float64,
+             (N,)),
+            (Q_HIGH_SLOT, "state check's q_high", controller._state_checker.q_high,
+             np.float64, (N,)),
         )
         for slot, name, array, dtype, shape in owned:
             table[slot] = _check_buffer(name, array, dtype, shape)
@@ -233,12 +251,16 @@ class FusedStep:
         """The QP whose buffer the table holds."""
         self._arrays = tuple(kept)
 
-    def step(self, state: RobotState) -> SolveResult:
-        """Assemble, solve and (when solved) finish this cycle after ``computeAllTerms`` at
-        ``state``; the solver's ``result`` with its status, iterations and the call's time
-        [µs] (the assembly and the torque included)."""
+    def step(self, state: RobotState) -> SolveResult | None:
+        """Check ``state``, assemble, solve and (when solved) finish this cycle after
+        ``computeAllTerms`` at ``state``: the solver's ``result`` with its status, iterations
+        and the call's time [µs] (the check, the assembly and the torque included), or None
+        when the state check refuses ``state`` (the caller names why). A ``TypeError`` for
+        arrays of another dtype or layout, or a time that is not a number."""
         start = time.perf_counter_ns()
-        code = fused_step(state.q, state.dq, state.f_ext, self.table)
+        code = fused_step(state.q, state.dq, state.f_ext, state.t, self.table)
+        if code == STATE_REJECTED:
+            return None
         result = self.solver.result
         result.status = STATUS[code]
         result.iterations = int(self.solver.workspace[active_set.ITERATIONS_SLOT])
