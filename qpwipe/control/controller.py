@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable
+from typing import NoReturn
 
 import numpy as np
 import pinocchio as pin
@@ -201,8 +202,8 @@ class Controller:
 
     def add_task(self, task: Task) -> None:
         """Add a task of your own (a :class:`~qpwipe.control.tasks.Task`), assembled after the
-        built-in ones every cycle: through its compiled law when it has one (the built-ins'
-        speed), else through its Python ``compute_qp_objective``.
+        built-in ones every cycle: through its compiled law when it has one (inside the fused
+        step: the built-ins' speed), else through its Python ``compute_qp_objective``.
 
         Raises:
             QpwipeValueError: not a Task, its name is taken, or its ``rows_function`` is not
@@ -211,6 +212,7 @@ class Controller:
         rows = checked_part(task, Task, self.tasks)
         self.tasks[task.name] = task
         self._extra_tasks.append((task, rows))
+        self._fuse()
 
     def remove_task(self, name: str) -> Task:
         """Remove the task added under ``name`` and return it (a built-in task stays: set its
@@ -222,6 +224,7 @@ class Controller:
             )
         del self.tasks[name]
         self._extra_tasks = [(t, rows) for t, rows in self._extra_tasks if t is not task]
+        self._fuse()
         return task
 
     def add_limit(self, limit: Limit) -> None:
@@ -259,15 +262,8 @@ class Controller:
         desired_force_n: float,
         axis_weights: NDArray[np.float64] | None = None,
     ) -> None:
-        """Hand the board normal to the force task (``contact_switch(...).enter(force)``).
-
-        Args:
-            board_rotation: Board frame in the base frame (columns: in-plane x, in-plane y,
-                normal pointing out of the board).
-            desired_force_n: Pressing force [N].
-            axis_weights: Tracking axis weights [x, y, z, rx, ry, rz] (board-frame linear
-                axes); by default the normal axis z is released, the rest tracked.
-        """
+        """Hand the board normal to the force task and press with ``desired_force_n`` [N]:
+        ``contact_switch(board_rotation, axis_weights).enter(desired_force_n)``."""
         self.contact_switch(board_rotation, axis_weights).enter(desired_force_n)
 
     def leave_contact(self, board_rotation: NDArray[np.float64] | None = None) -> None:
@@ -329,19 +325,12 @@ class Controller:
     ) -> None:
         """Pay the first-call costs before the first cycle, leaving the controller as it was.
 
-        The first :meth:`step` of a process costs 1-2 ms instead of tens of µs: Pinocchio's,
-        numba's and proxsuite's first calls (proxsuite's ``init`` allocates and factorises),
-        cold caches. A control loop calls this once before its first tick
-        (:attr:`qpwipe.realtime.loop.LoopConfig.warm_up_steps`), so that cost is not a missed
-        cycle.
-
-        Runs ``steps`` steps on ``state`` tracking ``reference`` (each from the controller's
-        state on entry: the same QP every time) and one :meth:`hold` (a stop's first command),
-        then restores every part's buffer (gains, references, integrators, the rate limiter's
-        memory, the wrench filter), the command and the diagnostics; the buffers of added tasks
-        and limits too. The solver stays initialised and warm-starts the first real step from
-        the warm-up's solution: when ``reference`` is the first cycle's, that is the first QP's
-        own solution, found again in one iteration.
+        A process's first :meth:`step` costs 1-2 ms, not tens of µs (first calls, proxsuite's
+        ``init``, cold caches); a loop calls this before its first tick
+        (:attr:`qpwipe.realtime.loop.LoopConfig.warm_up_steps`). Runs ``steps`` steps on
+        ``state`` tracking ``reference`` (the same QP each time) and one :meth:`hold`, then
+        restores every buffer (parts, added parts, command) and the diagnostics. The solver
+        stays warm: with the first cycle's ``reference``, the first QP solves in one iteration.
 
         Args:
             state: A state like the first cycle's (e.g. ``Backend.peek()``).
@@ -405,18 +394,21 @@ class Controller:
                 limit by more than ``state_limit_tolerance_rad``; the controller is unchanged.
         """
         t0 = time.perf_counter_ns()
-        self._state_checker.check(state)
-        terms = self.terms
-        pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
-        t1 = time.perf_counter_ns()
-        problem = self.problem
-        fused = self._fused
-        if (fused is not None and fused.solver is self.solver and fused.problem is problem
-                and not (self._extra_tasks or self._limit_rows)):
-            result = fused.step(state)  # assemble, solve and, when solved, finish
-            t2 = t1
+        terms, problem, fused = self.terms, self.problem, self._fused
+        if fused is not None and fused.solver is self.solver and fused.problem is problem:
+            try:  # the fused call checks the state before it writes anything
+                pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
+                t1 = t2 = time.perf_counter_ns()
+                checked = fused.step(state)  # check, assemble (added laws), solve, finish
+            except Exception:
+                self._state_checker.check(state)  # a state's fault named, else the error again
+                raise
+            result = checked if checked is not None else self._refuse(state)
         else:
             fused = None
+            self._state_checker.check(state)
+            pin.computeAllTerms(terms.model, terms.data, state.q, state.dq)
+            t1 = time.perf_counter_ns()
             assemble(state.q, state.dq, state.f_ext, terms.pinocchio_addresses, terms.buffer,
                      self.parts_buffer, problem.buffer)
             if self._extra_tasks or self._limit_rows:
@@ -466,6 +458,10 @@ class Controller:
         return {task.name: float(rows_residual(task.A, task.b, task.w, x)) if solved else math.nan
                 for task, _ in self._extra_tasks}
 
+    def _refuse(self, state: RobotState) -> NoReturn:
+        self._state_checker.check(state)  # raises InvalidStateError naming the field
+        raise RuntimeError("the fused step refused a state the state check accepts")
+
     def _safe_torque(self, state: RobotState) -> None:
         self.safe_stop.torque(self.terms.buffer, state.dq, self.torque_bounds.buffer,
                               self._command_buffer)
@@ -493,7 +489,12 @@ class Controller:
                      P.u[row:row + limit.rows])
             self._limit_rows.append((limit, type(limit).rows_function, views))
             row += limit.rows
-        # the active-set solver runs fused with the assembly and the torque (one compiled call)
-        self._fused = (FusedStep(self, self.solver) if isinstance(self.solver, ActiveSetSolver)
-                       else None)
+        self._fuse()
 
+    def _fuse(self) -> None:
+        """One compiled call for the assembly, the added parts' laws, the active-set solve and
+        the torque; a Python part, or another solver, steps through the parts."""
+        laws = [law for _, law in self._extra_tasks] + [law for _, law, _ in self._limit_rows]
+        solver = self.solver
+        self._fused = (FusedStep(self, solver)
+                       if isinstance(solver, ActiveSetSolver) and None not in laws else None)
