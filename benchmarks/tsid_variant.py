@@ -7,6 +7,10 @@ solves in contact, as close as TSID's building blocks allow:
   ``kp_rot``, ``kd_rot``), errors in base-frame axes (``useLocalFrame(False)``), the board
   normal (z: the benchmark's board is horizontal) released with ``setMask`` in contact,
   weight ``tracking_weight``;
+* in contact, qpwipe's normal-damping row (its force task's row 1): a second
+  ``TaskSE3Equality`` on z alone with ``Kp = 0``, ``Kd = kd_normal``, a reference at rest,
+  weight ``normal_weight``, so that the released axis is damped as qpwipe damps it rather than
+  left to the posture task;
 * ``TaskJointPosture`` toward ``q_home`` with qpwipe's posture gains and weight;
 * ``TaskJointPosVelAccBounds`` as a hard constraint: qpwipe's position limits less
   ``position_margin_rad``, velocity limits less ``velocity_margin``, Franka's acceleration
@@ -21,10 +25,11 @@ solves in contact, as close as TSID's building blocks allow:
 
 What differs, by construction: qpwipe has a normal-force variable driven by a PI law and a
 friction feedforward, TSID (without a rigid contact, which a sliding pad is not) compensates
-the whole measured wrench and leaves the released axis to the posture task; qpwipe's tracking
-has an integral term, TSID's none. The two agree where the problems coincide: in free space,
-with qpwipe's integral off, the torque and the tool acceleration match (``tests/
-test_tsid_variant.py``).
+the whole measured wrench instead, so the torques differ by ``J^T`` of the difference between
+qpwipe's commanded force and the measured wrench; qpwipe's tracking has an integral term,
+TSID's none; qpwipe's admittance term (0 by default) is not reproduced. The two agree where
+the problems coincide (``tests/test_tsid_variant.py``): in free space, with qpwipe's integral
+off, the torque and the tool acceleration match; in contact, the tool accelerations match.
 
 TSID must be built against the installed Pinocchio (its wheel's ``RobotWrapper`` raises
 ``MemoryError`` with pin 4.1): see docs/benchmarks.md. :func:`build_peer` raises
@@ -49,6 +54,8 @@ CONTACT_MASK = np.array([1.0, 1.0, 0.0, 1.0, 1.0, 1.0])
 """The SE3 task's axes in contact (base frame ``[x y z rx ry rz]``): z, the board normal, is
 released."""
 FREE_MASK = np.ones(6)
+NORMAL_MASK = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+"""The normal-damping task's one axis, z (the benchmark's board normal)."""
 
 
 class TsidUnavailable(RuntimeError):
@@ -78,10 +85,11 @@ class TsidWiping:
         robot: qpwipe's model (TSID's ``RobotWrapper`` is built on the same Pinocchio model).
         rotation: The tool's reference orientation, base frame (3, 3).
         config: qpwipe's controller settings whose gains, weights and margins are used.
+        in_contact: Release the board normal (z) from the start (see :meth:`set_contact`).
     """
 
     def __init__(self, robot: RobotModel, rotation: np.ndarray,
-                 config: ControllerConfig | None = None) -> None:
+                 config: ControllerConfig | None = None, in_contact: bool = True) -> None:
         import tsid  # the caller (build_peer) turns an ImportError into TsidUnavailable
 
         cfg = config if config is not None else ControllerConfig()
@@ -90,7 +98,9 @@ class TsidWiping:
         model = robot.model
         limits = robot.limits
         frame = model.frames[robot.tool_frame_id].name
-        self._wrapper = tsid.RobotWrapper(model, False)
+        # fixed base: TSID's two-argument (model, verbose) constructor assumes a floating
+        # base and would leave 1 actuated joint of 7
+        self._wrapper = tsid.RobotWrapper(model, tsid.FIXED_BASE_SYSTEM, False)
         q0, v0 = robot.q_home.copy(), np.zeros(robot.nv)
         self.formulation = tsid.InverseDynamicsFormulationAccForce("qpwipe-tsid", self._wrapper,
                                                                   False)
@@ -100,13 +110,27 @@ class TsidWiping:
         self.se3.setKp(np.array([cfg.kp_pos] * 3 + [cfg.kp_rot] * 3))
         self.se3.setKd(np.array([cfg.kd_pos] * 3 + [cfg.kd_rot] * 3))
         self.se3.useLocalFrame(False)
-        self.se3.setMask(FREE_MASK)
+        self.in_contact = in_contact
+        self.se3.setMask(CONTACT_MASK if in_contact else FREE_MASK)
         self.formulation.addMotionTask(self.se3, cfg.tracking_weight, 1, 0.0)
         self._sample = tsid.TrajectorySample(12, 6)
         self._pose = np.zeros(12)  # [p; vec(R)] (column-major), TSID's SE3 sample
         self._pose[3:] = np.asarray(rotation, dtype=float).reshape(9, order="F")
         self._twist = np.zeros(6)
         self._accel = np.zeros(6)
+
+        self.normal = tsid.TaskSE3Equality("normal-damping", self._wrapper, frame)
+        self.normal.setKp(np.zeros(6))
+        self.normal.setKd(np.full(6, cfg.kd_normal))
+        self.normal.useLocalFrame(False)
+        self.normal.setMask(NORMAL_MASK)
+        normal_ref = tsid.TrajectorySample(12, 6)
+        normal_ref.value(self._pose)  # Kp = 0: only the velocity (0) and acceleration (0) count
+        normal_ref.derivative(np.zeros(6))
+        normal_ref.second_derivative(np.zeros(6))
+        self.normal.setReference(normal_ref)
+        if in_contact:
+            self.formulation.addMotionTask(self.normal, cfg.normal_weight, 1, 0.0)
 
         posture = tsid.TaskJointPosture("posture", self._wrapper)
         posture.setKp(np.full(robot.nv, cfg.kp_posture))
@@ -154,8 +178,21 @@ class TsidWiping:
         self.set_reference(robot.tool_pose(q0).translation, np.zeros(3), np.zeros(3))
 
     def set_contact(self, in_contact: bool) -> None:
-        """Release the board normal (z) in contact; track all six axes in free space."""
+        """Release the board normal (z) in contact; track all six axes in free space.
+
+        The formulation sizes a task's rows when the task is added: a mask changed afterwards
+        leaves a stale row in the problem (TSID copies 5 rows into 6 without a check), so the
+        task is removed and added again with its new mask."""
+        if in_contact == self.in_contact:
+            return
+        self.formulation.removeTask(self.se3.name, 0.0)
         self.se3.setMask(CONTACT_MASK if in_contact else FREE_MASK)
+        self.formulation.addMotionTask(self.se3, self.config.tracking_weight, 1, 0.0)
+        if in_contact:
+            self.formulation.addMotionTask(self.normal, self.config.normal_weight, 1, 0.0)
+        else:
+            self.formulation.removeTask(self.normal.name, 0.0)
+        self.in_contact = in_contact
 
     def set_reference(self, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
         """The tool's reference position [m], velocity [m/s] and acceleration [m/s^2], base
@@ -209,13 +246,12 @@ def build_peer(robot: RobotModel, rotation: np.ndarray, in_contact: bool = True,
             f"tsid is not importable ({exc}); build it against the installed Pinocchio "
             "(docs/benchmarks.md, 'TSID as a peer')") from exc
     try:
-        peer = TsidWiping(robot, rotation, config)
+        peer = TsidWiping(robot, rotation, config, in_contact)
     except MemoryError as exc:
         raise TsidUnavailable(
             "tsid.RobotWrapper raised MemoryError: this tsid was built against another "
             "Pinocchio than the installed one; rebuild it with pip's --no-binary "
             "(docs/benchmarks.md)") from exc
-    peer.set_contact(in_contact)
     return peer
 
 
@@ -229,6 +265,10 @@ class ReplayPlant(Backend):
 
     def __init__(self, source: Backend, max_pending: int = 100_000) -> None:
         self._pending: deque[RobotState] = deque(maxlen=max_pending)
+        self.nonfinite_commands = 0
+        """Commands written with a NaN or infinite torque: eiquadprog can return such a
+        solution with TSID's status still 0 (optimal), so the count is kept here, off the
+        timed step."""
         read = source.read
 
         def recording_read() -> RobotState:
@@ -245,7 +285,9 @@ class ReplayPlant(Backend):
         return self._last
 
     def write(self, command: TorqueCommand) -> None:
-        """Nothing: the replayed states do not depend on this controller."""
+        """Counts a non-finite command; the replayed states do not depend on this controller."""
+        if not np.all(np.isfinite(command.tau_total)):
+            self.nonfinite_commands += 1
 
     def reset(self, q: np.ndarray | None = None) -> RobotState:
         """Forget the pending states; returns the last one replayed."""

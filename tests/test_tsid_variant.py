@@ -7,9 +7,13 @@ so the checks are on what must agree:
   least squares (6D tracking, posture, joint bounds, torque window): the torques agree to
   :data:`FREE_SPACE_TORQUE_TOL_NM` and the tool accelerations to
   :data:`FREE_SPACE_ACCEL_TOL`, on every cycle where neither torque window is active;
-* in contact (the benchmark's recorded states), TSID's torque meets its torque window on every
-  cycle, eiquadprog solves every cycle, and on the axes both track (in-plane position,
-  orientation) TSID's tool acceleration is qpwipe's to :data:`CONTACT_ACCEL_TOL`;
+* in contact (a circle wiped on the benchmark's board, TSID with its own torque-rate centre
+  as in the benchmark), TSID's torque is finite and meets its torque window on every cycle,
+  it is its solution's inverse dynamics with the measured wrench (Pinocchio's ``rnea`` plus
+  ``J^T f_ext``, to :data:`DYNAMICS_TOL_NM`), and on every cycle where neither torque window
+  is active the tool accelerations on all six axes (the tracked ones, and the normal, damped
+  by both) are qpwipe's to :data:`CONTACT_ACCEL_TOL`; the torques differ by design (qpwipe's
+  commanded force against the measured wrench);
 * the benchmark's JSON carries ``tsid_ratio``.
 
 Skipped, with the reason, where tsid is not importable (it must be built against the installed
@@ -47,10 +51,11 @@ regularisation (qpwipe: 1e-6 ||x||^2; TSID: none besides its posture task) and i
 tolerances (proxsuite's eps_abs 1e-8 against eiquadprog's exact active set)."""
 FREE_SPACE_ACCEL_TOL = 1e-3
 """Free space: |(J ddq + dJ dq)_tsid - (J ddq + dJ dq)_qpwipe| [m/s^2, rad/s^2]."""
-CONTACT_ACCEL_TOL = 0.05
-"""Contact, tracked axes: the same, relative to the larger of 1 and qpwipe's acceleration
-there; the normal axis differs by design (qpwipe's force variable against TSID's measured
-wrench in h), and it couples into the others through the posture trade-off."""
+CONTACT_ACCEL_TOL = 1e-3
+"""Contact: |(J ddq + dJ dq)_tsid - (J ddq + dJ dq)_qpwipe| [m/s^2, rad/s^2], all six axes;
+the force in the torque does not change the accelerations either problem asks for."""
+DYNAMICS_TOL_NM = 1e-6
+"""|tau_tsid - (rnea(q, dq, ddq_tsid) + J^T f_ext)| [N m]: rounding only."""
 WINDOW_TOL_NM = 1e-9
 """How far eiquadprog may leave the torque window [N m] (its active set is exact to rounding)."""
 
@@ -77,7 +82,8 @@ def _window_active(tau: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> boo
     return bool(np.any(tau <= lower + 1e-6) or np.any(tau >= upper - 1e-6))
 
 
-def _run_side_by_side(robot: RobotModel, in_contact: bool, cycles: int):
+def _run_side_by_side(robot: RobotModel, in_contact: bool, cycles: int,
+                      share_rate_centre: bool = True):
     """qpwipe drives a Pinocchio plant through ``cycles`` cycles of a circle (on the
     benchmark's board, pressing, or 5 cm above it); TSID answers the same states with the
     same torque-rate centre. Yields per cycle: the state, both torques, TSID's window, both
@@ -107,7 +113,8 @@ def _run_side_by_side(robot: RobotModel, in_contact: bool, cycles: int):
         np.copyto(ctrl.tracking.reference.velocity, v)
         np.copyto(ctrl.tracking.reference.acceleration, a)
         peer.set_reference(p, v, a)
-        peer.tau_d_prev[:] = ctrl.tau_d_prev  # the same rate-limit centre as qpwipe's
+        if share_rate_centre:  # the same rate-limit centre as qpwipe's; else TSID's own
+            peer.tau_d_prev[:] = ctrl.tau_d_prev
         tau_qp = ctrl.step(state).copy()
         qp_active = _window_active(tau_qp, ctrl.torque_bounds.lower, ctrl.torque_bounds.upper)
         tau_tsid = peer.step(state).copy()
@@ -118,6 +125,7 @@ def _run_side_by_side(robot: RobotModel, in_contact: bool, cycles: int):
             lower=peer.tau_lower.copy(), upper=peer.tau_upper.copy(),
             acc_qp=_tool_acceleration(robot, state.q, state.dq, ddq_qp),
             acc_tsid=_tool_acceleration(robot, state.q, state.dq, peer.accelerations()),
+            ddq_tsid=peer.accelerations().copy(),
             active=qp_active or _window_active(tau_tsid, peer.tau_lower, peer.tau_upper),
         )
         plant.write(ctrl.command)
@@ -140,28 +148,36 @@ def test_free_space_torque_and_tool_acceleration_match_qpwipe(robot: RobotModel)
     assert worst_acc <= FREE_SPACE_ACCEL_TOL, f"max |acceleration difference| {worst_acc:.3g}"
 
 
-def test_contact_states_meet_the_window_and_agree_on_the_tracked_axes(robot: RobotModel) -> None:
-    tracked = np.array([0, 1, 3, 4, 5])
+def test_contact_torque_is_tsids_inverse_dynamics_and_accelerations_match(
+        robot: RobotModel) -> None:
+    model, data = robot.model, robot.model.createData()
     compared = 0
-    worst = 0.0
-    for row in _run_side_by_side(robot, in_contact=True, cycles=400):
-        assert np.all(row["tau_tsid"] >= row["lower"] - WINDOW_TOL_NM)
-        assert np.all(row["tau_tsid"] <= row["upper"] + WINDOW_TOL_NM)
+    worst_acc = worst_dynamics = 0.0
+    for k, row in enumerate(_run_side_by_side(robot, in_contact=True, cycles=400,
+                                              share_rate_centre=False)):
+        tau = row["tau_tsid"]
+        assert np.all(np.isfinite(tau)), f"cycle {k}: TSID returned {tau}"
+        assert np.all(tau >= row["lower"] - WINDOW_TOL_NM)
+        assert np.all(tau <= row["upper"] + WINDOW_TOL_NM)
+        state = row["state"]
+        J = pin.computeFrameJacobian(model, data, state.q, robot.tool_frame_id,
+                                     pin.LOCAL_WORLD_ALIGNED)
+        expected = pin.rnea(model, data, state.q, state.dq, row["ddq_tsid"]) + J.T @ state.f_ext
+        worst_dynamics = max(worst_dynamics, float(np.abs(tau - expected).max()))
         if row["active"]:
             continue
         compared += 1
-        a_qp, a_tsid = row["acc_qp"][tracked], row["acc_tsid"][tracked]
-        scale = max(1.0, float(np.abs(a_qp).max()))
-        worst = max(worst, float(np.abs(a_tsid - a_qp).max()) / scale)
-    assert compared >= 200, f"only {compared} of 400 cycles without an active torque window"
-    assert worst <= CONTACT_ACCEL_TOL, f"max relative acceleration difference {worst:.3g}"
+        worst_acc = max(worst_acc, float(np.abs(row["acc_tsid"] - row["acc_qp"]).max()))
+    assert compared >= 300, f"only {compared} of 400 cycles without an active torque window"
+    assert worst_dynamics <= DYNAMICS_TOL_NM, f"max |tau - inverse dynamics| {worst_dynamics:.3g}"
+    assert worst_acc <= CONTACT_ACCEL_TOL, f"max |acceleration difference| {worst_acc:.3g}"
 
 
 def test_step_benchmark_json_carries_the_tsid_ratio(tmp_path: Path) -> None:
     out = tmp_path / "step.json"
     done = subprocess.run(
         [sys.executable, str(BENCHMARKS / "step_latency.py"), "--cycles", "100", "--block",
-         "50", "--warmup", "10", "--json", str(out)],
+         "50", "--warmup", "10", "--warm-cycles", "50", "--json", str(out)],
         capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr
     results = json.loads(out.read_text())
