@@ -327,6 +327,9 @@ def run(cycles: int, block: int, warmup: int, warm_cycles: int = 0) -> dict[str,
     results["tsid_ratio_is"] = (f"{variants[0].name} p50 / tsid p50 on the same states "
                                 "(below 1: qpwipe faster)")
     results["tsid_skipped"] = tsid_skipped
+    tsid_plant = next((var.plant for var in variants if var.name == "tsid"), None)
+    results["tsid_nonfinite_steps"] = (getattr(tsid_plant, "nonfinite_commands", None)
+                                       if tsid_plant is not None else None)
     results["final_force_n"] = {var.name: float(-states[var.name].f_ext[2])
                                 for var in variants}
     return results
@@ -363,6 +366,10 @@ def print_table(results: dict[str, object]) -> None:
           f"(compiled law), {added['python']:.1f} µs (Python)")
     if results.get("tsid_ratio") is not None:
         print(f"qpwipe / TSID p50: {results['tsid_ratio']:.2f} (same states)")
+        bad = results.get("tsid_nonfinite_steps")
+        if bad:
+            print(f"TSID returned a non-finite torque on {bad} steps (warm-up and timed): its "
+                  "timings do not measure a solved problem in this run")
     else:
         print(f"TSID: skipped ({results.get('tsid_skipped')})")
     print(f"machine: {results['machine']}")
