@@ -9,7 +9,7 @@ DEMO_OUT ?= runs/demo
 # make demo VIDEO=0: no run.mp4 (the video is rendered after the run, from its log)
 VIDEO ?= 1
 
-.PHONY: demo test test-fast lint typecheck bench clean
+.PHONY: demo test test-fast lint typecheck bench tsid clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,10 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/step_latency.py --json runs/bench/step_latency.json
 	$(BIN)/python benchmarks/loop_latency.py --json runs/bench/loop_latency.json
+
+# TSID, the step benchmark's peer, built from source against the venv's Pinocchio (~16 min)
+tsid: $(STAMP)
+	benchmarks/install_tsid.sh $(VENV) build/tsid
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -243,15 +243,15 @@ def build_peer(robot: RobotModel, rotation: np.ndarray, in_contact: bool = True,
         import tsid  # noqa: F401
     except ImportError as exc:
         raise TsidUnavailable(
-            f"tsid is not importable ({exc}); build it against the installed Pinocchio "
-            "(docs/benchmarks.md, 'TSID as a peer')") from exc
+            f"tsid is not importable ({exc}); `make tsid` builds it against the installed "
+            "Pinocchio (docs/benchmarks.md, 'TSID as a peer')") from exc
     try:
         peer = TsidWiping(robot, rotation, config, in_contact)
     except MemoryError as exc:
         raise TsidUnavailable(
             "tsid.RobotWrapper raised MemoryError: this tsid was built against another "
-            "Pinocchio than the installed one; rebuild it with pip's --no-binary "
-            "(docs/benchmarks.md)") from exc
+            "Pinocchio than the installed one; `make tsid` rebuilds it from source "
+            "(docs/benchmarks.md, 'TSID as a peer')") from exc
     return peer
 
 

@@ -37,8 +37,8 @@ from qpwipe.motion import CircularPath, PathTrajectory, TrapezoidalProfile
 from qpwipe.robot.model import RobotModel
 
 pytest.importorskip(
-    "tsid", reason="tsid is not importable: build it against the installed Pinocchio with "
-    "pip's --no-binary (docs/benchmarks.md, 'TSID as a peer')")
+    "tsid", reason="tsid is not importable: `make tsid` builds it against the installed "
+    "Pinocchio (docs/benchmarks.md, 'TSID as a peer')")
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 sys.path.insert(0, str(BENCHMARKS))
