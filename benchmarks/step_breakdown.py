@@ -11,7 +11,8 @@ references are kept, then replayed. On each replayed state, in order and each ti
 * ``solve_packed``: the same solve's compiled entry point called directly (3 arrays);
 * ``finish``: the torque after the solve (6 arrays);
 * ``proxsuite solve``: :class:`~qpwipe.control.solver.ProxQPSolver` on the same QP;
-* ``fused_step``: assembly, solve and finish in one compiled call (4 arrays);
+* ``fused_step``: state check, assembly, solve and finish in one compiled call (4 arrays and
+  the time);
 * ``FusedStep.step``: that call with the status and timing around it (what the step calls);
 * ``Controller.step (active_set)`` and ``Controller.step (proxsuite)``: the whole step of a
   controller with each solver, given the state and the reference;
@@ -152,7 +153,7 @@ def run(cycles: int) -> dict[str, object]:
             timed("finish", finish, x, parts.parts_buffer, problem.buffer, terms.buffer,
                   parts._command_buffer, parts._active)
             timed("proxsuite solve", proxsuite.solve, problem)
-            timed("fused_step", fused_step, q, dq, f_ext, fused.table)
+            timed("fused_step", fused_step, q, dq, f_ext, state.t, fused.table)
             timed("FusedStep.step", fused.step, state)
             for name, ctrl in whole.items():
                 set_reference(ctrl, p, v, a)
