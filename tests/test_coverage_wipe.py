@@ -83,6 +83,7 @@ def test_the_simulator_and_the_planner_count_the_same_cells(raster_run) -> None:
                                                        abs=0.02)
 
 
+@pytest.mark.slow
 def test_the_run_writes_the_cleaning_figures(raster_run) -> None:
     _, _, out = raster_run
     metrics = json.loads((out / "metrics.json").read_text())

@@ -321,6 +321,7 @@ def _canned(task: RowTask) -> dict[str, Any]:
             "measures": {}, "wall_s": 0.0, "worker": "here", "error_detail": None}
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_the_finished_rows_and_resume_runs_only_the_rest(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     grid = parse_grid('[[axis]]\nkey = "scene.board_friction"\nvalues = [0.5, 2.0, 3.0]\n'
@@ -512,7 +513,7 @@ def test_an_existing_cluster_runs_the_rows(tmp_path: Path) -> None:
 def test_an_unreachable_scheduler_is_a_clear_error() -> None:
     with pytest.raises(QpwipeError, match=r"cannot reach the Dask scheduler at 'tcp://127\.0\.0"
                                           r"\.1:9'"), dask_client("tcp://127.0.0.1:9",
-                                                                  connect_timeout_s=2.0):
+                                                                  connect_timeout_s=0.5):
         pass
     with pytest.raises(QpwipeError, match="local cluster only"), dask_client(
             "tcp://127.0.0.1:9", workers=2):

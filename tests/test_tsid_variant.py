@@ -173,6 +173,7 @@ def test_contact_torque_is_tsids_inverse_dynamics_and_accelerations_match(
     assert worst_acc <= CONTACT_ACCEL_TOL, f"max |acceleration difference| {worst_acc:.3g}"
 
 
+@pytest.mark.slow
 def test_step_benchmark_json_carries_the_tsid_ratio(tmp_path: Path) -> None:
     out = tmp_path / "step.json"
     done = subprocess.run(

@@ -74,6 +74,7 @@ def test_each_log_row_holds_the_state_its_command_answers(short_run) -> None:
         np.testing.assert_allclose(position, log["p_act"][k], rtol=0.0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_outputs_are_written_and_readable(short_run) -> None:
     _, out = short_run
     metrics = json.loads((out / "metrics.json").read_text())
@@ -87,6 +88,7 @@ def test_outputs_are_written_and_readable(short_run) -> None:
     assert not list(out.glob(".*.tmp"))  # no half-written files left
 
 
+@pytest.mark.slow
 def test_true_force_metrics_equal_the_measured_ones_without_noise(short_run) -> None:
     """With the ideal sensor (no noise, no filter) the measured wrench along the board's
     normal is the simulator's contact force, so both sets of figures agree: to rounding but
