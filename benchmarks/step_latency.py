@@ -36,6 +36,11 @@ two steps, as in a real loop: the step starts with cold caches) and, with ``--wa
 back to back: the closed loop's last states and references replayed one step after another
 without the plant, interleaved by blocks as well (``warm`` in the JSON).
 
+With ``--warm-cycles``, a host gauge is timed too: a fixed compiled computation of about
+``GAUGE_TARGET_US`` (the same arithmetic on the same 64 numbers every call), back to back in
+blocks between the warm steps' blocks. Its p99 / p50 and p99.9 / p50 are the host's tail on
+work that never varies: a step's tail up to those ratios is the host's, not the step's.
+
 Prints a table (µs) and, for the qpwipe controllers, where the time goes (dynamics terms, QP
 build, solve, rest; with the active-set solver the build is inside the fused call, counted as
 solve), and writes everything as JSON. Never asserts a timing.
@@ -57,6 +62,7 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from qpwipe._compiled import Layout
 from qpwipe.apps.files import write_json
@@ -92,6 +98,36 @@ def board_wrench(tool: pin.SE3, twist: np.ndarray) -> np.ndarray:
     wrench[2] = normal
     wrench[:2] = -MU * normal * v_t / np.sqrt(v_t @ v_t + 1e-6)
     return wrench
+
+
+GAUGE_TARGET_US = 10.0
+"""How long the host gauge's fixed work takes at its median [µs] (about a warm step)."""
+
+
+@njit("float64(float64[::1], int64)", cache=True)
+def _fixed_work(x: np.ndarray, rounds: int) -> float:  # pragma: no cover - compiled
+    """The host gauge's work: the same arithmetic on the same 64 numbers every call."""
+    acc = 0.0
+    n = x.shape[0]
+    for _ in range(rounds):
+        for i in range(n):
+            x[i] = 0.5 * x[i] + 0.25 * x[(i + 1) % n] + 1e-3
+            acc += x[i]
+    return acc
+
+
+def calibrate_gauge(x: np.ndarray, target_us: float = GAUGE_TARGET_US) -> int:
+    """The rounds of :func:`_fixed_work` that take ``target_us`` at the median, measured here."""
+    rounds = 64
+    for _ in range(3):
+        samples = []
+        for _ in range(200):
+            t0 = time.perf_counter_ns()
+            _fixed_work(x, rounds)
+            samples.append(time.perf_counter_ns() - t0)
+        median_us = float(np.median(samples)) * 1e-3
+        rounds = max(1, round(rounds * target_us / max(median_us, 1e-3)))
+    return rounds
 
 
 ELBOW = Layout(*TASK_FIELDS, ("kd", ()))
@@ -248,6 +284,9 @@ def run(cycles: int, block: int, warmup: int, warm_cycles: int = 0) -> dict[str,
     p, v, a = np.zeros(3), np.zeros(3), np.zeros(3)
     states = {var.name: var.plant.read() for var in variants}
     done = 0
+    gauge_x = np.linspace(0.0, 1.0, 64)
+    gauge_rounds = calibrate_gauge(gauge_x) if warm_cycles else 0
+    gauge_ns: list[int] = []
     gc_was_enabled = gc.isenabled()
     gc.collect()
     gc.disable()
@@ -278,7 +317,8 @@ def run(cycles: int, block: int, warmup: int, warm_cycles: int = 0) -> dict[str,
                     state = var.plant.read()
                 states[var.name] = state
             done += n
-        # back to back: the last states replayed without the plant between two steps
+        # back to back: the last states replayed without the plant between two steps, and
+        # the host gauge's fixed work in blocks between theirs
         for start in range(0, warm_cycles, block):
             for var in variants:
                 for state, p_k, v_k, a_k in var.replay[start:start + block]:
@@ -287,6 +327,11 @@ def run(cycles: int, block: int, warmup: int, warm_cycles: int = 0) -> dict[str,
                     var.step(state)
                     t1 = time.perf_counter_ns()
                     var.warm_ns.append(t1 - t0)
+            for _ in range(min(block, warm_cycles - start)):
+                t0 = time.perf_counter_ns()
+                _fixed_work(gauge_x, gauge_rounds)
+                t1 = time.perf_counter_ns()
+                gauge_ns.append(t1 - t0)
     finally:
         if gc_was_enabled:
             gc.enable()
@@ -294,6 +339,15 @@ def run(cycles: int, block: int, warmup: int, warm_cycles: int = 0) -> dict[str,
                                   "warmup": warmup, "warm_cycles": warm_cycles,
                                   "default": variants[0].name, "variants": {}}
     base = percentiles_us(variants[0].times_ns)
+    if gauge_ns:
+        gauge = percentiles_us(gauge_ns)
+        results["host_gauge"] = {
+            "is": ("a fixed compiled computation (the same arithmetic every call, no memory "
+                   "beyond 64 numbers) timed back to back in blocks between the warm steps' "
+                   "blocks: its tail is the host's, not the code's"),
+            "rounds": gauge_rounds, **gauge,
+            "p99_over_p50": gauge["p99"] / gauge["p50"],
+            "p99.9_over_p50": gauge["p99.9"] / gauge["p50"]}
     for var in variants:
         times = percentiles_us(var.times_ns)
         stats: dict[str, object] = dict(times)
@@ -360,6 +414,11 @@ def print_table(results: dict[str, object]) -> None:
         if b and name.startswith("qpwipe-"):
             print(f"{name} step, median breakdown (µs): " +
                   ", ".join(f"{k} {v:.1f}" for k, v in b.items()))
+    gauge = results.get("host_gauge")
+    if isinstance(gauge, dict):
+        print(f"host gauge (fixed compiled work, back to back): p50 {gauge['p50']:.1f}, p99 "
+              f"{gauge['p99']:.1f} ({gauge['p99_over_p50']:.2f}x), p99.9 {gauge['p99.9']:.1f} "
+              f"({gauge['p99.9_over_p50']:.2f}x): the host's own tail on unvarying work")
     added = results["one_row_task_adds_p50_us"]
     assert isinstance(added, dict)
     print(f"a one-row task of one's own adds to the median step: {added['compiled']:.1f} µs "

@@ -259,6 +259,11 @@ def test_step_latency_benchmark_runs(tmp_path: Path) -> None:
     for stats in variants.values():
         assert stats["n"] == 100 and stats["warm"]["n"] == 50
         assert 0.0 < stats["warm"]["p50"] <= stats["warm"]["max"]
+    # the host gauge: as many samples as warm steps per variant, a calibrated number of rounds
+    gauge = results["host_gauge"]
+    assert gauge["n"] == 50 and gauge["rounds"] >= 1
+    assert 0.0 < gauge["p50"] <= gauge["p99"] <= gauge["max"]
+    assert gauge["p99_over_p50"] == gauge["p99"] / gauge["p50"]
     # the TSID row: its ratio where tsid runs here, else None and the reason it was skipped
     if results["tsid_ratio"] is None:
         assert "tsid" not in results["variants"] and "tsid" in results["tsid_skipped"]
