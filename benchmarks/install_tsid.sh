@@ -13,7 +13,7 @@
 set -euo pipefail
 
 TSID_VERSION=1.10.0
-venv=$(realpath "${1:-.venv}")
+venv=$(realpath -m "${1:-.venv}")
 build=$(realpath -m "${2:-build/tsid}")
 pip="$venv/bin/pip"
 python="$venv/bin/python"
