@@ -429,3 +429,28 @@ def test_random_feasible_problems(seed: int, n: int, n_in: int, log_condition: f
         np.concatenate([problem.lb, problem.l]), np.zeros(n + n_in, dtype=np.int32))
     assert exitflag == 1
     assert cost(problem, solver.result.x) <= cost(problem, reference) + 1e-9 * scale
+
+
+def test_the_solvers_cache_key_covers_the_modules_it_is_split_into(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The solve's numba cache is keyed on every compiled function it inlines, in whichever
+    module: a changed step (``_active_set_steps``) or a changed factor update the steps call
+    (``_factors``, two calls down) compiles it again; putting them back restores the key."""
+    from qpwipe.control import _jit
+    from qpwipe.control.qp import _active_set_steps, _factors
+
+    def key() -> str:
+        return _jit.dependency_digest(active_set.solve_into.py_func)
+
+    digest = key()
+    monkeypatch.setattr(_active_set_steps, "iterate", _factors.reset_J)
+    assert key() != digest
+    monkeypatch.undo()
+    assert key() == digest
+    monkeypatch.setattr(_active_set_steps, "add_normal", _factors.drop)
+    assert key() != digest
+    monkeypatch.undo()
+    monkeypatch.setattr(_factors, "cholesky", _factors.drop)
+    assert key() != digest
+    monkeypatch.undo()
+    assert key() == digest
