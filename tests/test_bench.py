@@ -180,15 +180,25 @@ def test_a_signal_ends_the_franka_benchmark(tmp_path: Path, capsys, monkeypatch)
     pytest.importorskip("pylibfranka")
     from qpwipe.behaviours import wiping
 
-    _signal_on_call(monkeypatch, wiping.WipingBehaviour, "step", 400, signal.SIGINT)
-    out = tmp_path / "franka.json"
-    status = main(["--backend", "franka", "--seconds", "3", "--configs", "default",
-                   "one-sleep", "--json", str(out)])
+    # A host stall of 20 ms before the signal makes libfranka stop the motion (20 commands
+    # lost in a row): that run says nothing of the signal's path, so it is run again, at most
+    # three times in all.
+    stopped = []
+    for attempt in range(3):
+        with monkeypatch.context() as patch:
+            _signal_on_call(patch, wiping.WipingBehaviour, "step", 400, signal.SIGINT)
+            out = tmp_path / f"franka{attempt}.json"
+            status = main(["--backend", "franka", "--seconds", "3", "--configs", "default",
+                           "one-sleep", "--json", str(out)])
+        results = json.loads(out.read_text())
+        run = results["runs"]["default"]
+        if run["aborted"] is None:
+            break
+        stopped.append(run["aborted"])
+    else:
+        pytest.fail(f"libfranka stopped all three runs: {stopped}")
     assert status == 128 + signal.SIGINT
-    results = json.loads(out.read_text())
     assert set(results["runs"]) == {"default"}
-    run = results["runs"]["default"]
-    assert run["aborted"] is None
     assert run["loop"]["stop_reason"] == "signal" and run["loop"]["hold_cycles"] >= 1
     assert 390 <= run["loop"]["cycles"] <= 400
 
