@@ -31,6 +31,21 @@ StubConfig's chunked sleeps) about 0.2 % of the commands miss on these shared 2-
 and the force error measured here is 0.13 N."""
 
 
+STARVED_FRACTION = 0.02
+"""A run in which the client's lost commands exceed this fraction of its commands (ten times
+the usual 0.2 %) measured the host, not the controller: the host did not run the client for
+whole cycles (a CI run lost 12 %, 27 in a row, its longest stall 36 ms) and the robot reused
+stale torques meanwhile. Such a run is run again, three runs at most."""
+
+
+def _wipe_through_stub(robot: str, out_dir, config, capsys) -> tuple[int, str, dict]:
+    with StubProcess(StubConfig(robot=robot, plant="mujoco", lost_command_limit=200)) as stub:
+        rc = cli_main(["wipe", "--backend", "franka", "--robot", robot, "--robot-ip", stub.host,
+                       "--config", str(config), "--out", str(out_dir), "--no-figures"])
+        stats = stub.stats()
+    return rc, capsys.readouterr().out, stats
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("robot", ["fr3", "panda"])
 def test_wipe_through_the_stub_meets_the_sim_targets(robot, tmp_path, capsys) -> None:
@@ -38,16 +53,21 @@ def test_wipe_through_the_stub_meets_the_sim_targets(robot, tmp_path, capsys) ->
     config = tmp_path / "scenario.toml"
     config.write_text("[task]\nlaps = 1\nlap_duration_s = 4.0\nforce_ramp_s = 0.3\n"
                       "done_hold_s = 0.2\n")
-    with StubProcess(StubConfig(robot=robot, plant="mujoco", lost_command_limit=200)) as stub:
-        rc = cli_main(["wipe", "--backend", "franka", "--robot", robot, "--robot-ip", stub.host,
-                       "--config", str(config), "--out", str(tmp_path / "out"),
-                       "--no-figures"])
-        stats = stub.stats()
-    out = capsys.readouterr().out
+    starved = []
+    for attempt in range(3):
+        out_dir = tmp_path / f"out{attempt}"
+        rc, out, stats = _wipe_through_stub(robot, out_dir, config, capsys)
+        sent = stats["commands_in_time"] + stats["commands_lost"]
+        if stats["commands_lost"] <= STARVED_FRACTION * max(sent, 1):
+            break
+        starved.append(f"{stats['commands_lost']} of {sent} lost, "
+                       f"{stats['max_lost_in_a_row']} in a row")
+    else:
+        pytest.fail(f"the host starved the client in all three runs: {starved}")
     assert rc == 0, out
-    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    m = json.loads((out_dir / "metrics.json").read_text())
     print({k: m[k] for k in ("tracking_rms_mm", "tracking_max_mm", "force_rms_error_measured_n",
-                             "contact_lost_ms", "approach_peak_force_n")}, stats)
+                             "contact_lost_ms", "approach_peak_force_n")}, stats, starved)
     assert m["completed"] and m["backend"] == "franka" and m["robot"] == robot
     assert m["tracking_rms_mm"] <= 1.0, m
     assert m["tracking_max_mm"] <= 3.0, m
@@ -55,13 +75,13 @@ def test_wipe_through_the_stub_meets_the_sim_targets(robot, tmp_path, capsys) ->
     assert m["force_rms_error_measured_n"] <= FORCE_RMS_BOUND_N, (m, stats)
     assert m["force_rms_error_n"] is None and m["force_max_n"] is None
     assert m["true_force_known"] is False and m["targets_met"]["force_rms_error_n"] is None
-    assert "f_true" not in np.load(tmp_path / "out" / "log.npz")
+    assert "f_true" not in np.load(out_dir / "log.npz")
     assert m["contact_lost_ms"] == 0, m
     assert m["approach_peak_force_n"] <= 15.0, m
     assert m["limit_violations"] == 0 and m["solver_failures"] == 0, m
     assert m["coverage"] is None and m["targets_met"]["coverage"] is None
     assert stats["motions_finished"] == 1 and stats["communication_violations"] == 0
-    log = np.load(tmp_path / "out" / "log.npz")
+    log = np.load(out_dir / "log.npz")
     steps = np.diff(np.vstack([np.zeros((1, 7)), log["tau_cmd"]]), axis=0)
     limits = RobotModel(robot=robot).limits
     assert np.all(np.abs(steps) <= limits.dtau_max * 1e-3 + 1e-9)
